@@ -1,0 +1,112 @@
+"""Robot and handler geometry, velocity limits and frame transforms: the one place they live.
+
+Frames follow ROS REP 103: body x forward, y left, z up, yaw counter-clockwise positive.
+Poses are (x_m, y_m, yaw_rad) in the ``odom`` world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotGeometry:
+    """Go2 body, handle and handler dimensions (defaults from the paper and DESIGN.md)."""
+
+    length_m: float = 0.70
+    """Footprint length along body x."""
+    width_m: float = 0.31
+    """Footprint width along body y."""
+    handler_radius_m: float = 0.25
+    """The handler is a circle of this radius on the ground."""
+    handle_mount_xy_m: tuple[float, float] = (-0.10, 0.0)
+    """Body-frame position of the 2-DoF handle joint, projected to the ground."""
+    handle_mount_height_m: float = 0.40
+    """Height of the handle joint above the ground."""
+    handle_length_range_m: tuple[float, float] = (0.8, 1.2)
+    """Telescopic handle length range."""
+
+    @property
+    def half_length_m(self) -> float:
+        return 0.5 * self.length_m
+
+    @property
+    def half_width_m(self) -> float:
+        return 0.5 * self.width_m
+
+
+@dataclass(frozen=True, kw_only=True)
+class VelocityLimits:
+    """Commanded velocity envelope of the Go2 as used by the policy's action scaling."""
+
+    target_forward_mps: float = 0.9
+    """Default walking speed; the policy's forward action is added to it."""
+    forward_action_scale_mps: float = 0.5
+    """Forward speed change per unit of the forward action (so speed is 0.4..1.4 m/s at 0.9)."""
+    max_lateral_mps: float = 1.5
+    max_yaw_radps: float = 0.5
+
+
+GO2 = RobotGeometry()
+"""Default geometry: a Go2 Air/Pro with the Milo handle."""
+
+LIMITS = VelocityLimits()
+"""Default velocity limits."""
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def rot2(yaw_rad: float) -> np.ndarray:
+    """2-D rotation matrix taking body-frame vectors to the world frame."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def body_to_world(pose: np.ndarray, xy_body: np.ndarray) -> np.ndarray:
+    """(..., 2) body-frame points -> world frame, for a pose (x, y, yaw)."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return np.asarray(xy_body, dtype=np.float64) @ rot2(pose[2]).T + pose[:2]
+
+
+def world_to_body(pose: np.ndarray, xy_world: np.ndarray) -> np.ndarray:
+    """(..., 2) world-frame points -> body frame of a pose (x, y, yaw)."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return (np.asarray(xy_world, dtype=np.float64) - pose[:2]) @ rot2(pose[2])
+
+
+def handle_to_handler_body(
+    azimuth_rad: np.ndarray | float,
+    elevation_rad: np.ndarray | float,
+    length_m: np.ndarray | float,
+    geometry: RobotGeometry = GO2,
+) -> np.ndarray:
+    """Handle angles and length -> handler (x, y) in the body frame: the tip projected to the ground.
+
+    ``azimuth_rad`` is the handle's heading in the body frame (0 = straight ahead, pi = straight
+    back, negative = to the right), ``elevation_rad`` its angle above horizontal.
+    """
+    reach = np.asarray(length_m) * np.cos(elevation_rad)
+    mx, my = geometry.handle_mount_xy_m
+    return np.stack([mx + reach * np.cos(azimuth_rad), my + reach * np.sin(azimuth_rad)], axis=-1)
+
+
+def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt_s: float) -> np.ndarray:
+    """Advance poses (..., 3) by body-frame twists (..., 3) = (vx, vy, wz) held for ``dt_s``.
+
+    Midpoint-heading integration: exact for pure translation, second-order for turning.
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    twist = np.asarray(twist, dtype=np.float64)
+    yaw_mid = pose[..., 2] + 0.5 * twist[..., 2] * dt_s
+    c, s = np.cos(yaw_mid), np.sin(yaw_mid)
+    out = np.empty_like(pose)
+    out[..., 0] = pose[..., 0] + (c * twist[..., 0] - s * twist[..., 1]) * dt_s
+    out[..., 1] = pose[..., 1] + (s * twist[..., 0] + c * twist[..., 1]) * dt_s
+    out[..., 2] = wrap_angle(pose[..., 2] + twist[..., 2] * dt_s)
+    return out
