@@ -10,11 +10,15 @@ import numpy as np
 from milo.spec import Label
 from milo.world.model import Path, World, polyline_normals
 
-MAP_RES_M = 0.02
-"""Default map resolution: the BEV's 2 cm/px at the 4 m viewport."""
+MAP_RES_M = 0.04
+"""Default map resolution: 4 cm, finer than the robot's 10 cm voxels; 2 cm costs 4x the memory
+and ~2 ms more per simulator reset for no visible difference at the 4 m viewport."""
 
 WALL_THICKNESS_M = 0.10
 """Drawn wall thickness (one LiDAR voxel)."""
+
+DRAW_STEP_M = 0.25
+"""Centre-line spacing used for drawing: finer changes nothing visible, coarser shows facets."""
 
 _SHIFT = 3  # OpenCV fixed-point bits for sub-pixel drawing
 
@@ -63,7 +67,7 @@ def draw_paths(
     opens the walls wherever another road joins (tee and cross intersections).
     """
     wall_px = max(1, int(round(wall_thickness_m / res_m)))
-    lines = [p.centerline() for p in paths]
+    lines = [p.centerline(DRAW_STEP_M) for p in paths]
     for path, line in zip(paths, lines, strict=True):
         if path.walls == "none":
             continue

@@ -1,0 +1,70 @@
+"""rsl-rl ``VecEnv`` adapter over the batched simulator.
+
+Observations go out as a ``TensorDict`` with one image group, ``"bev"``: (N, 9, H, W) float32
+scaled to [0, 1] (rsl-rl's observation normaliser does not touch image groups, so the scaling
+happens here). rsl-rl's Gaussian policy samples unbounded actions; they are clipped to the
+action box [-1, 1] here, which is the paper's action scaling, before the simulator sees them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from milo.sim.env import ACTION_DIM, BatchedGuideDogEnv
+from milo.sim.rewards import COLLISION_TERMS
+
+OBS_GROUP = "bev"
+
+
+class RslGuideDogEnv(VecEnv):
+    """rsl-rl view of a ``BatchedGuideDogEnv`` (which must autoreset)."""
+
+    def __init__(self, env: BatchedGuideDogEnv, device: str | torch.device = "cpu") -> None:
+        if not env.autoreset:
+            raise ValueError("rsl-rl needs an autoresetting env: build it with autoreset=True")
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = ACTION_DIM
+        self.max_episode_length = env.max_steps
+        self.device = torch.device(device)
+        self.cfg = dataclasses.asdict(env.cfg)
+        self._obs: TensorDict | None = None
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]
+        return torch.from_numpy(self.env.steps.copy()).to(self.device)
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl randomises episode progress at start so that resets spread over iterations
+        self.env.steps[:] = np.asarray(value.detach().cpu(), dtype=np.int64).clip(0, self.max_episode_length - 1)
+
+    def _wrap(self, obs: np.ndarray) -> TensorDict:
+        t = torch.from_numpy(obs).to(self.device, dtype=torch.float32).div_(255.0)
+        return TensorDict({OBS_GROUP: t}, batch_size=[self.num_envs], device=self.device)
+
+    def get_observations(self) -> TensorDict:
+        if self._obs is None:
+            obs, _ = self.env.reset()
+            self._obs = self._wrap(obs)
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        if self._obs is None:
+            self.get_observations()
+        a = actions.detach().to("cpu", dtype=torch.float32).numpy().clip(-1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(a)
+        self._obs = self._wrap(obs)
+        dones = torch.from_numpy(terminated | truncated).to(self.device)
+        log: dict[str, float] = {f"/reward/{k}": float(v.mean()) for k, v in info["reward_terms"].items()}
+        coll = info["collisions"]
+        for k, name in enumerate(COLLISION_TERMS):
+            log[f"/collision/{name.removeprefix('coll_')}"] = float(coll[:, k].mean())
+        log["/speed/forward_mps"] = float(info["twist"][:, 0].mean())
+        extras = {"time_outs": torch.from_numpy(truncated).to(self.device), "log": log}
+        return self._obs, torch.from_numpy(reward).to(self.device), dones, extras

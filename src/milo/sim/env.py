@@ -1,0 +1,457 @@
+"""The batched BEV guide-dog environment.
+
+Contract (see also ``milo.spec``):
+- observations (N, 9, H, W) uint8: the last 3 RGB BEV frames, oldest first; H = W =
+  ``obs_size_px`` (200 per the contract; training may render smaller, see ``SimConfig``);
+- actions (N, 3) float32 in [-1, 1]: forward (added to the default speed), lateral and yaw,
+  scaled by ``VelocityLimits``; anything outside [-1, 1] or non-finite is rejected;
+- one step = one policy period (0.25 s); an episode is ``episode_steps`` steps; ``terminated``
+  when the robot leaves the map (or reaches the goal with ``end_at_goal``), ``truncated`` at the
+  step limit;
+- autoreset (``autoreset=True``) is same-step: an env that ends is reset inside ``step`` and
+  the returned observation is the first of its next episode (rsl-rl's convention);
+- returned observation arrays stay valid for one further ``step`` (double buffering), which
+  is what rsl-rl's rollout storage needs; copy them to keep them longer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+
+import numpy as np
+from numba import njit
+
+from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, integrate_twist
+from milo.rates import RATES
+from milo.sim import kernels
+from milo.sim.generate import WorldGenConfig, generate_world
+from milo.sim.noise import gap_bank
+from milo.sim.rewards import COLLISION_TERMS, RewardConfig, reward_terms, weigh
+from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewport, metres_per_px
+from milo.world.model import PedestrianTrack, World
+from milo.world.raster import MAP_RES_M, draw_paths, rasterize
+from milo.world.scenario import check_world, load_scenario
+
+ACTION_DIM = 3
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioVariation:
+    """Seeded per-episode variation of a scenario world (so N runs are N different runs)."""
+
+    start_xy_m: float = 0.15
+    """Uniform start position jitter (each axis)."""
+    start_yaw_rad: float = 0.1
+    pedestrian_time_s: float = 1.0
+    """Uniform shift of every pedestrian's timing."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Everything that defines the simulated task."""
+
+    viewport_m: float = DEFAULT_VIEWPORT_M
+    """Side of the BEV viewport: 4 m or 8 m."""
+    obs_size_px: int = BEV_SIZE_PX
+    """Rendered image side. The contract is 200; a smaller size renders the same viewport
+    coarser, for training a network that downsamples internally."""
+    dt_s: float = RATES.policy_period_s
+    episode_steps: int = 100
+    """Steps per episode for generated worlds (scenarios use their ``time_limit_s``)."""
+    end_at_goal: bool = False
+    """Terminate when the robot reaches the world's goal (evaluation); training ignores goals."""
+    map_res_m: float = MAP_RES_M
+    reward_patch_res_m: float = 0.04
+    """Resolution of the label patch the collision and danger-zone terms are counted on;
+    independent of ``obs_size_px`` so rewards do not change with the render size."""
+    gap_prob: float = 0.75
+    """Share of episodes with Perlin gaps in the walkable layer."""
+    handler_offset_range_rad: tuple[float, float] = (0.35, 1.2)
+    """Handle angle away from straight back, toward the handler's side."""
+    handler_elevation_range_rad: tuple[float, float] = (0.35, 0.8)
+    handler_clearance_m: float = 0.05
+    """Minimum gap between the handler's circle and the robot's footprint when sampling."""
+    world: WorldGenConfig = field(default_factory=WorldGenConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    limits: VelocityLimits = LIMITS
+    geometry: RobotGeometry = GO2
+    variation: ScenarioVariation = field(default_factory=ScenarioVariation)
+
+
+@njit(cache=True)
+def _pedestrian_positions(t_s, times, xy, lengths, radii, out):
+    """Interpolate padded piecewise-linear tracks at per-env times into (N, P, 3) x, y, r."""
+    n, p = lengths.shape
+    for e in range(n):
+        t = t_s[e]
+        for k in range(p):
+            m = lengths[e, k]
+            out[e, k, 2] = 0.0
+            if m < 2 or t < times[e, k, 0] or t > times[e, k, m - 1]:
+                continue
+            j = 1
+            while j < m - 1 and times[e, k, j] < t:
+                j += 1
+            t0, t1 = times[e, k, j - 1], times[e, k, j]
+            a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+            out[e, k, 0] = xy[e, k, j - 1, 0] + a * (xy[e, k, j, 0] - xy[e, k, j - 1, 0])
+            out[e, k, 1] = xy[e, k, j - 1, 1] + a * (xy[e, k, j, 1] - xy[e, k, j - 1, 1])
+            out[e, k, 2] = radii[e, k]
+
+
+def _grow(a: np.ndarray, axis: int, size: int) -> np.ndarray:
+    if a.shape[axis] >= size:
+        return a
+    shape = list(a.shape)
+    shape[axis] = size
+    out = np.zeros(shape, dtype=a.dtype)
+    out[tuple(slice(0, s) for s in a.shape)] = a
+    return out
+
+
+class BatchedGuideDogEnv:
+    """``num_envs`` guide-dog episodes stepped together; see the module docstring for the contract."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        seed: int | None = None,
+        scenario: World | str | FsPath | None = None,
+        config: SimConfig | None = None,
+        autoreset: bool = True,
+    ) -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.cfg = config or SimConfig()
+        check_viewport(self.cfg.viewport_m)
+        if self.cfg.obs_size_px < 8:
+            raise ValueError(f"obs_size_px must be at least 8, got {self.cfg.obs_size_px}")
+        self.num_envs = num_envs
+        self.autoreset = autoreset
+        self.res_m = metres_per_px(self.cfg.viewport_m, self.cfg.obs_size_px)
+        self.scenario = load_scenario(scenario) if isinstance(scenario, str | FsPath) else scenario
+        g = self.cfg.geometry
+        self._half = (g.half_length_m, g.half_width_m)
+        # one map per env: gaps are baked into each env's copy at reset
+        if self.scenario is not None:
+            raster = check_world(self.scenario, self.scenario.name, rasterize(self.scenario, self.cfg.map_res_m))
+            self._base_grid = raster.labels
+            self.grids = np.repeat(raster.labels[None], num_envs, axis=0)
+            self.grid_origins = np.repeat(np.array([raster.origin_xy_m], dtype=np.float64), num_envs, axis=0)
+            self.max_steps = int(math.ceil(self.scenario.time_limit_s / self.cfg.dt_s))
+            ex = self.scenario.extent()
+        else:
+            side = int(math.ceil(self.cfg.world.size_m / self.cfg.map_res_m))
+            self.grids = np.zeros((num_envs, side, side), dtype=np.uint8)
+            self.grid_origins = np.zeros((num_envs, 2), dtype=np.float64)
+            self.max_steps = self.cfg.episode_steps
+            ex = (0.0, 0.0, self.cfg.world.size_m, self.cfg.world.size_m)
+        self.env_grid = np.arange(num_envs, dtype=np.int64)
+        self._extent = np.array(ex, dtype=np.float64)
+        self._gaps = gap_bank()
+        n = num_envs
+        self.worlds: list[World] = [self.scenario] * n if self.scenario is not None else []
+        self.poses = np.zeros((n, 3))
+        self.t_s = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.prev_actions = np.zeros((n, ACTION_DIM), dtype=np.float32)
+        self.has_prev = np.zeros(n, dtype=bool)
+        self.speed_mps = np.full(n, self.cfg.limits.target_forward_mps)
+        self.handler_body = np.zeros((n, 2))
+        self.handlers = np.zeros((n, 3))
+        self.goals = np.full((n, 3), np.nan)
+        self.obstacles = np.zeros((n, 1, 6))
+        self.n_obstacles = np.zeros(n, dtype=np.int64)
+        self.ped_times = np.zeros((n, 1, 2))
+        self.ped_xy = np.zeros((n, 1, 2, 2))
+        self.ped_len = np.zeros((n, 1), dtype=np.int64)
+        self.ped_radius = np.zeros((n, 1))
+        self.peds = np.zeros((n, 1, 3))
+        size = self.cfg.obs_size_px
+        self._obs = [np.zeros((n, 3 * FRAME_STACK, size, size), dtype=np.uint8) for _ in range(2)]
+        self._buf = 0
+        self._rngs: list[np.random.Generator] = []
+        self._seed(seed)
+        self._needs_reset = True
+
+    # -- seeding and resets -------------------------------------------------------------
+
+    def _seed(self, seed: int | None) -> None:
+        children = np.random.SeedSequence(seed).spawn(self.num_envs)
+        self._rngs = [np.random.default_rng(c) for c in children]
+
+    def _sample_handler(self, rng: np.random.Generator, world: World) -> np.ndarray:
+        g, spec, cfg = self.cfg.geometry, world.handler, self.cfg
+        length = spec.handle_length_m if self.scenario is not None else rng.uniform(*g.handle_length_range_m)
+        sign = -1.0 if spec.side == "right" else 1.0
+        for _ in range(100):
+            offset = spec.azimuth_offset_rad if spec.azimuth_offset_rad is not None \
+                else rng.uniform(*cfg.handler_offset_range_rad)
+            elev = spec.elevation_rad if spec.elevation_rad is not None \
+                else rng.uniform(*cfg.handler_elevation_range_rad)
+            reach = length * math.cos(elev)
+            xy = np.array([g.handle_mount_xy_m[0] - reach * math.cos(offset),
+                           g.handle_mount_xy_m[1] + sign * reach * math.sin(offset)])
+            gap = math.hypot(max(abs(xy[0]) - g.half_length_m, 0.0), max(abs(xy[1]) - g.half_width_m, 0.0))
+            if gap >= g.handler_radius_m + cfg.handler_clearance_m:
+                return xy
+        raise ValueError(f"world {world.name!r}: the handle set-up puts the handler on the robot "
+                         f"(side {spec.side}, length {length} m)")
+
+    def _load_world(self, e: int, world: World, rng: np.random.Generator) -> None:
+        obstacles = world.obstacles
+        self.obstacles = _grow(self.obstacles, 1, len(obstacles))
+        for k, o in enumerate(obstacles):
+            if o.shape == "box":
+                self.obstacles[e, k] = (0.0, o.center[0], o.center[1], o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1])
+            else:
+                self.obstacles[e, k] = (1.0, o.center[0], o.center[1], 0.0, o.radius_m, o.radius_m)
+        self.n_obstacles[e] = len(obstacles)
+        self._load_pedestrians(e, world.pedestrians, rng)
+        self.goals[e] = np.nan if world.goal is None else (*world.goal.center, world.goal.radius_m)
+
+    def _load_pedestrians(self, e: int, tracks: tuple[PedestrianTrack, ...], rng: np.random.Generator) -> None:
+        shift = 0.0
+        if self.scenario is not None and tracks:
+            v = self.cfg.variation.pedestrian_time_s
+            shift = rng.uniform(-v, v)
+        p = len(tracks)
+        k = max((len(tr.times_s) for tr in tracks), default=2)
+        self.ped_times = _grow(_grow(self.ped_times, 1, p), 2, k)
+        self.ped_xy = _grow(_grow(self.ped_xy, 1, p), 2, k)
+        self.ped_len = _grow(self.ped_len, 1, p)
+        self.ped_radius = _grow(self.ped_radius, 1, p)
+        self.peds = _grow(self.peds, 1, p)
+        self.ped_len[e] = 0
+        for j, tr in enumerate(tracks):
+            m = len(tr.times_s)
+            self.ped_times[e, j, :m] = tr.times_s + shift
+            self.ped_xy[e, j, :m] = tr.xy
+            self.ped_len[e, j] = m
+            self.ped_radius[e, j] = tr.radius_m
+
+    def _reset_env(self, e: int) -> None:
+        rng = self._rngs[e]
+        if self.scenario is None:
+            world = generate_world(rng, self.cfg.world)
+            if len(self.worlds) < self.num_envs:
+                self.worlds.append(world)
+            else:
+                self.worlds[e] = world
+            self.grids[e].fill(0)
+            draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
+            start = np.array(world.start)
+            self.speed_mps[e] = self.cfg.limits.target_forward_mps
+        else:
+            world = self.scenario
+            v = self.cfg.variation
+            start = np.array(world.start) + np.array([*rng.uniform(-v.start_xy_m, v.start_xy_m, 2),
+                                                      rng.uniform(-v.start_yaw_rad, v.start_yaw_rad)])
+            self.speed_mps[e] = world.speed_mps
+            self.grids[e] = self._base_grid
+        self._load_world(e, world, rng)
+        self.poses[e] = start
+        self.handler_body[e] = self._sample_handler(rng, world)
+        self.t_s[e] = 0.0
+        self.steps[e] = 0
+        self.has_prev[e] = False
+        self.prev_actions[e] = 0.0
+        if rng.random() < self.cfg.gap_prob:
+            tile = self._gaps[rng.integers(len(self._gaps))]
+            row, col = rng.integers(0, tile.shape[0], 2)
+            kernels.bake_gaps(self.grids[e], tile, int(row), int(col))
+
+    def set_speed(self, speed_mps: float | np.ndarray) -> None:
+        """Walking speed of every env (the D-pad's up/down); the whole command scales with it."""
+        s = np.broadcast_to(np.asarray(speed_mps, dtype=np.float64), (self.num_envs,))
+        if not np.isfinite(s).all() or (s <= 0).any():
+            raise ValueError(f"speed_mps must be positive and finite, got {speed_mps!r}")
+        self.speed_mps[:] = s
+
+    # -- simulation -----------------------------------------------------------------------
+
+    def _update_agents(self) -> None:
+        c, s = np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2])
+        hx, hy = self.handler_body[:, 0], self.handler_body[:, 1]
+        self.handlers[:, 0] = self.poses[:, 0] + c * hx - s * hy
+        self.handlers[:, 1] = self.poses[:, 1] + s * hx + c * hy
+        self.handlers[:, 2] = self.cfg.geometry.handler_radius_m
+        _pedestrian_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.peds)
+
+    def _render(self, shift: bool) -> np.ndarray:
+        prev = self._obs[self._buf]
+        if shift:
+            self._buf ^= 1
+        out = self._obs[self._buf]
+        kernels.render_batch(
+            out, prev, shift, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid,
+            self.poses, self.obstacles, self.n_obstacles,
+            self.peds, self.handlers, self._half[0], self._half[1], self.res_m,
+        )
+        return out
+
+    def _render_envs(self, envs: np.ndarray) -> None:
+        """Re-render (fresh stack, no shift) the given envs into the current buffer."""
+        out = self._obs[self._buf]
+        sub = np.ascontiguousarray(out[envs])
+        kernels.render_batch(
+            sub, sub, False, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid[envs],
+            self.poses[envs], self.obstacles[envs],
+            self.n_obstacles[envs], self.peds[envs], self.handlers[envs], self._half[0], self._half[1], self.res_m,
+        )
+        out[envs] = sub
+
+    def reward_features(self) -> tuple[np.ndarray, np.ndarray]:
+        """Collision flags (N, 8) in ``COLLISION_TERMS`` order and danger occupancies (N, 2), now."""
+        collisions = np.zeros((self.num_envs, 8), dtype=np.uint8)
+        occupancy = np.zeros((self.num_envs, 2))
+        rc = self.cfg.rewards
+        patch_px = int(math.ceil(2.0 * (rc.outer_radius_m + 0.1) / self.cfg.reward_patch_res_m))
+        reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
+        patch_px = max(patch_px, int(math.ceil(2.0 * (reach + 0.1) / self.cfg.reward_patch_res_m)))
+        kernels.reward_features(
+            collisions, occupancy, patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
+            self.cfg.map_res_m, self.env_grid, self.poses, self.obstacles, self.n_obstacles, self.peds,
+            self.handlers, self._half[0], self._half[1], rc.inner_radius_m, rc.outer_radius_m,
+        )
+        return collisions, occupancy
+
+    def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict]:
+        """Reset every env (new worlds); ``seed`` reseeds them all."""
+        if seed is not None:
+            self._seed(seed)
+        for e in range(self.num_envs):
+            self._reset_env(e)
+        self._update_agents()
+        obs = self._render(shift=False)
+        self._needs_reset = False
+        return obs, {"t_s": self.t_s.copy()}
+
+    def validate_actions(self, actions: np.ndarray) -> np.ndarray:
+        """(N, 3) float32 actions, or ``ValueError`` naming the first bad env and component."""
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs, ACTION_DIM):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {a.shape}")
+        if not np.issubdtype(a.dtype, np.number):
+            raise ValueError(f"actions must be numeric, got dtype {a.dtype}")
+        a = a.astype(np.float32)
+        bad = ~np.isfinite(a) | (np.abs(a) > 1.0 + 1e-6)
+        if bad.any():
+            e, k = np.argwhere(bad)[0]
+            name = ("forward", "lateral", "yaw")[k]
+            raise ValueError(f"action of env {e}, component {k} ({name}) is {a[e, k]}: "
+                             "actions must be finite and within [-1, 1]")
+        return a
+
+    def action_to_twist(self, actions: np.ndarray) -> np.ndarray:
+        """Normalised actions -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
+        lim = self.cfg.limits
+        scale = (self.speed_mps / lim.target_forward_mps)[:, None]
+        twist = np.stack([
+            lim.target_forward_mps + actions[:, 0] * lim.forward_action_scale_mps,
+            actions[:, 1] * lim.max_lateral_mps,
+            actions[:, 2] * lim.max_yaw_radps,
+        ], axis=1)
+        return twist * scale
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Advance every env by one policy period; see the module docstring."""
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        a = self.validate_actions(actions)
+        twist = self.action_to_twist(a)
+        self.poses[:] = integrate_twist(self.poses, twist, self.cfg.dt_s)
+        self.t_s += self.cfg.dt_s
+        self.steps += 1
+        self._update_agents()
+        collisions, occupancy = self.reward_features()
+        rc = self.cfg.rewards
+        target = self.speed_mps * (rc.vel_target_mps / self.cfg.limits.target_forward_mps)
+        raw = reward_terms(rc, a, self.prev_actions, self.has_prev, twist[:, 0], target, collisions, occupancy)
+        reward, weighted = weigh(rc, raw)
+        self.prev_actions[:] = a
+        self.has_prev[:] = True
+        x0, y0, x1, y1 = self._extent
+        outside = (self.poses[:, 0] < x0) | (self.poses[:, 0] > x1) | (self.poses[:, 1] < y0) | (self.poses[:, 1] > y1)
+        goal_d = np.hypot(self.poses[:, 0] - self.goals[:, 0], self.poses[:, 1] - self.goals[:, 1])
+        at_goal = np.nan_to_num(goal_d, nan=np.inf) <= np.nan_to_num(self.goals[:, 2], nan=-1.0)
+        terminated = outside | (at_goal & self.cfg.end_at_goal)
+        truncated = (self.steps >= self.max_steps) & ~terminated
+        info = {
+            "reward_terms": weighted,
+            "reward_raw": raw,
+            "collisions": collisions.astype(bool),
+            "goal_reached": at_goal,
+            "left_map": outside,
+            "pose": self.poses.copy(),
+            "handler_xy": self.handlers[:, :2].copy(),
+            "t_s": self.t_s.copy(),
+            "twist": twist,
+        }
+        obs = self._render(shift=True)
+        done = terminated | truncated
+        if done.any():
+            if self.autoreset:
+                envs = np.flatnonzero(done)
+                for e in envs:
+                    self._reset_env(int(e))
+                self._update_agents()
+                self._render_envs(envs)
+            else:
+                self._needs_reset = True
+        return obs, reward, terminated, truncated, info
+
+    @property
+    def collision_names(self) -> tuple[str, ...]:
+        return COLLISION_TERMS
+
+
+def make_vec_env(
+    num_envs: int,
+    seed: int | None = None,
+    scenario: World | str | FsPath | None = None,
+    viewport_m: float = DEFAULT_VIEWPORT_M,
+    config: SimConfig | None = None,
+    autoreset: bool = True,
+    **overrides: object,
+) -> BatchedGuideDogEnv:
+    """A batched env; keyword ``overrides`` replace ``SimConfig`` fields (e.g. ``obs_size_px=64``)."""
+    import dataclasses
+
+    base = config or SimConfig()
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(SimConfig)}
+    if unknown:
+        raise TypeError(f"unknown SimConfig fields: {sorted(unknown)}")
+    cfg = dataclasses.replace(base, viewport_m=check_viewport(viewport_m), **overrides)  # type: ignore[arg-type]
+    return BatchedGuideDogEnv(num_envs, seed=seed, scenario=scenario, config=cfg, autoreset=autoreset)
+
+
+def render_world(
+    world: World, pose: np.ndarray, handler_xy: np.ndarray | None = None, t_s: float = 0.0,
+    viewport_m: float = DEFAULT_VIEWPORT_M, size_px: int = BEV_SIZE_PX, geometry: RobotGeometry = GO2,
+) -> np.ndarray:
+    """(H, W) BEV labels of one instant of ``world``, without gaps: the ground truth that the
+    onboard fusion is compared against. ``handler_xy`` None leaves the handler out."""
+    raster = rasterize(world)
+    obstacles = np.zeros((max(1, len(world.obstacles)), 6))
+    for k, o in enumerate(world.obstacles):
+        obstacles[k] = (0.0, *o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1]) if o.shape == "box" \
+            else (1.0, *o.center, 0.0, o.radius_m, o.radius_m)
+    peds = np.zeros((max(1, len(world.pedestrians)), 3))
+    for k, tr in enumerate(world.pedestrians):
+        p = tr.position(t_s)
+        if p is not None:
+            peds[k] = (p[0], p[1], tr.radius_m)
+    handler = np.array([0.0, 0.0, 0.0]) if handler_xy is None else np.array([*handler_xy, geometry.handler_radius_m])
+    labels = np.empty((size_px, size_px), dtype=np.uint8)
+    pose = np.asarray(pose, dtype=np.float64)
+    kernels.render_labels(
+        labels, raster.labels, raster.origin_xy_m[0], raster.origin_xy_m[1], raster.res_m,
+        kernels.TRUE_GROUND_LUT, pose[0], pose[1], pose[2],
+        metres_per_px(viewport_m, size_px), obstacles, len(world.obstacles), peds, handler, pose,
+        geometry.half_length_m, geometry.half_width_m, True,
+    )
+    return labels
