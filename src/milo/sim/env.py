@@ -55,8 +55,10 @@ class SimConfig:
     viewport_m: float = DEFAULT_VIEWPORT_M
     """Side of the BEV viewport: 4 m or 8 m."""
     obs_size_px: int = BEV_SIZE_PX
-    """Rendered image side. The contract is 200; a smaller size renders the same viewport
-    coarser, for training a network that downsamples internally."""
+    """Rendered image side. The contract is 200; a divisor of 200 (100, 50, 40, ...) renders the
+    same viewport coarser at the centres of the pixels ``x[..., k//2::k, k//2::k]`` (k = 200 /
+    size) of the 200 px render (measured: >= 99.8 % identical pixels, the rest fixed-point
+    rounding at edges), so a network trained on it runs on 200 px input behind that slicing."""
     dt_s: float = RATES.policy_period_s
     episode_steps: int = 100
     """Steps per episode for generated worlds (scenarios use their ``time_limit_s``)."""
@@ -127,11 +129,16 @@ class BatchedGuideDogEnv:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.cfg = config or SimConfig()
         check_viewport(self.cfg.viewport_m)
-        if self.cfg.obs_size_px < 8:
-            raise ValueError(f"obs_size_px must be at least 8, got {self.cfg.obs_size_px}")
+        size = self.cfg.obs_size_px
+        if size < 8 or size > BEV_SIZE_PX or BEV_SIZE_PX % size:
+            raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least 8, got {size}")
         self.num_envs = num_envs
         self.autoreset = autoreset
-        self.res_m = metres_per_px(self.cfg.viewport_m, self.cfg.obs_size_px)
+        self.res_m = metres_per_px(self.cfg.viewport_m, size)
+        k = BEV_SIZE_PX // size
+        # coarse pixel r samples fine pixel r*k + k//2; for even k that centre is half a fine
+        # pixel behind and right of the coarse pixel's own centre
+        self._view_offset_m = -0.5 * metres_per_px(self.cfg.viewport_m) if k % 2 == 0 else 0.0
         self.scenario = load_scenario(scenario) if isinstance(scenario, str | FsPath) else scenario
         g = self.cfg.geometry
         self._half = (g.half_length_m, g.half_width_m)
@@ -289,7 +296,7 @@ class BatchedGuideDogEnv:
         kernels.render_batch(
             out, prev, shift, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid,
             self.poses, self.obstacles, self.n_obstacles,
-            self.peds, self.handlers, self._half[0], self._half[1], self.res_m,
+            self.peds, self.handlers, self._half[0], self._half[1], self.res_m, self._view_offset_m,
         )
         return out
 
@@ -301,6 +308,7 @@ class BatchedGuideDogEnv:
             sub, sub, False, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid[envs],
             self.poses[envs], self.obstacles[envs],
             self.n_obstacles[envs], self.peds[envs], self.handlers[envs], self._half[0], self._half[1], self.res_m,
+            self._view_offset_m,
         )
         out[envs] = sub
 

@@ -201,20 +201,25 @@ def _colour_plane(dst, labels, masks):
 @njit(cache=True, parallel=True)
 def render_batch(
     obs_out, obs_prev, shift, grids, grid_origins, grid_res, env_grid,
-    poses, obstacles, n_obstacles, peds, handlers, half_length, half_width, res,
+    poses, obstacles, n_obstacles, peds, handlers, half_length, half_width, res, view_offset_m,
 ):
     """Render each env's ego BEV into channels 6..8 of ``obs_out`` (N, 9, H, W).
 
     With ``shift`` the older frames come from ``obs_prev`` channels 3..8; without it (a reset)
-    the new frame fills all three slots.
+    the new frame fills all three slots. The view is centred ``view_offset_m`` (body x and y)
+    from the robot: 0 for the contract's 200 px, a fraction of a pixel for coarser renders so
+    that they sample exactly the pixel centres of a 200 px render (``SimConfig.obs_size_px``).
     """
     n, _, h, w = obs_out.shape
     for e in prange(n):
         labels = np.empty((h, w), dtype=np.uint8)
         g = env_grid[e]
+        yaw = poses[e, 2]
+        vx = poses[e, 0] + math.cos(yaw) * view_offset_m - math.sin(yaw) * view_offset_m
+        vy = poses[e, 1] + math.sin(yaw) * view_offset_m + math.cos(yaw) * view_offset_m
         render_labels(
             labels, grids[g], grid_origins[g, 0], grid_origins[g, 1], grid_res, OBS_GROUND_LUT,
-            poses[e, 0], poses[e, 1], poses[e, 2], res,
+            vx, vy, yaw, res,
             obstacles[e], n_obstacles[e], peds[e], handlers[e], poses[e], half_length, half_width, True,
         )
         # flat 1-D loops: numba's strided slice assignment is ~5x slower than this memcpy
