@@ -1,0 +1,128 @@
+"""Batched env contract: shapes, determinism, autoreset, termination, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from milo.sim import make_vec_env
+
+
+def _rollout(seed: int, steps: int = 130, n: int = 4) -> list[np.ndarray]:
+    env = make_vec_env(n, seed=seed)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(123)
+    frames = [obs.copy()]
+    for _ in range(steps):
+        obs, reward, *_ = env.step(rng.uniform(-1, 1, (n, 3)).astype(np.float32))
+        frames.append(obs.copy())
+        frames.append(reward.copy())
+    return frames
+
+
+def test_same_seed_same_frames_bit_for_bit_across_resets():
+    a, b = _rollout(7), _rollout(7)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    c = _rollout(8)
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
+
+
+def test_shapes_and_dtypes():
+    env = make_vec_env(3, seed=0)
+    obs, info = env.reset()
+    assert obs.shape == (3, 9, 200, 200) and obs.dtype == np.uint8
+    obs, reward, terminated, truncated, info = env.step(np.zeros((3, 3), np.float32))
+    assert reward.shape == (3,) and reward.dtype == np.float32
+    assert terminated.dtype == bool and truncated.dtype == bool
+    assert info["collisions"].shape == (3, 8)
+    assert len(info["reward_terms"]) == 14
+
+
+def test_episodes_truncate_at_100_steps_and_autoreset_redraws_the_world():
+    env = make_vec_env(2, seed=1)
+    env.reset()
+    first_world = env.worlds[0]
+    for step in range(1, 101):
+        _, _, terminated, truncated, _ = env.step(np.zeros((2, 3), np.float32))
+        if terminated.any():
+            pytest.skip("a robot left the map before the step limit")
+        assert truncated.all() == (step == 100)
+    assert env.worlds[0] is not first_world
+    assert (env.steps == 0).all() and (env.t_s == 0).all()
+
+
+def test_leaving_the_map_terminates(straight_world):
+    from milo.sim import SimConfig
+
+    world = straight_world(start=(19.5, 0.0, 0.0))
+    env = make_vec_env(1, scenario=world, config=SimConfig(gap_prob=0.0))
+    env.reset()
+    done = False
+    for _ in range(40):
+        _, _, terminated, truncated, info = env.step(np.array([[1.0, 0.0, 0.0]], np.float32))
+        if terminated[0]:
+            done = True
+            assert info["left_map"][0] and not truncated[0]
+            break
+    assert done
+
+
+def test_goal_terminates_only_when_asked(straight_world):
+    world = straight_world(start=(16.5, 0.0, 0.0))
+    for end_at_goal in (False, True):
+        env = make_vec_env(1, scenario=world, end_at_goal=end_at_goal, gap_prob=0.0)
+        env.reset()
+        reached = False
+        for _ in range(12):
+            _, _, terminated, _, info = env.step(np.zeros((1, 3), np.float32))
+            reached |= bool(info["goal_reached"][0])
+            if terminated[0]:
+                break
+        assert reached
+        assert bool(terminated[0]) == end_at_goal
+
+
+def test_returned_observation_survives_the_next_step():
+    env = make_vec_env(2, seed=0)
+    _obs, _ = env.reset()
+    obs1, *_ = env.step(np.zeros((2, 3), np.float32))
+    keep = obs1.copy()
+    env.step(np.ones((2, 3), np.float32))
+    assert np.array_equal(obs1, keep)
+
+
+@pytest.mark.parametrize(("actions", "message"), [
+    (np.zeros((2, 2), np.float32), "shape"),
+    (np.array([[0, 0, 0], [0, np.nan, 0]], np.float32), "env 1, component 1 (lateral)"),
+    (np.array([[1.5, 0, 0], [0, 0, 0]], np.float32), "env 0, component 0 (forward)"),
+    (np.array([["a", "b", "c"]] * 2), "numeric"),
+])
+def test_bad_actions_are_rejected_with_a_clear_message(actions, message):
+    env = make_vec_env(2, seed=0)
+    env.reset()
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        env.step(actions)
+
+
+def test_bad_construction_arguments():
+    with pytest.raises(ValueError, match="unknown viewport"):
+        make_vec_env(1, viewport_m=5.0)
+    with pytest.raises(ValueError, match="divisor of 200"):
+        make_vec_env(1, obs_size_px=64)
+    with pytest.raises(TypeError, match="unknown SimConfig fields"):
+        make_vec_env(1, obs_size=100)
+    with pytest.raises(ValueError, match="num_envs"):
+        make_vec_env(0)
+    env = make_vec_env(1)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((1, 3), np.float32))
+    with pytest.raises(ValueError, match="speed_mps"):
+        env.set_speed(-1.0)
+
+
+def test_speed_scales_the_whole_command():
+    env = make_vec_env(1, seed=0)
+    env.reset()
+    env.set_speed(0.45)
+    twist = env.action_to_twist(np.array([[0.0, 1.0, 1.0]], np.float32))
+    assert twist[0] == pytest.approx([0.45, 0.75, 0.25])
