@@ -146,3 +146,20 @@ def load_policy(path: str | Path, viewport_m: float | None = None) -> Policy:
     check_metadata(meta, str(path), viewport_m)
     module.eval()
     return Policy(module, meta, str(path))
+
+
+POLICY_ENV_VAR = "MILO_POLICY"
+"""Environment variable naming the policy file to use when none is given."""
+
+
+def find_default_policy() -> Path | None:
+    """``$MILO_POLICY``, else the newest-named ``policies/*.pt`` of the source checkout, else None."""
+    import os
+
+    if os.environ.get(POLICY_ENV_VAR):
+        return Path(os.environ[POLICY_ENV_VAR])
+    for base in (Path(__file__).resolve().parents[3], Path.cwd()):
+        found = sorted((base / "policies").glob("*.pt"))
+        if found:
+            return found[-1]
+    return None
