@@ -74,7 +74,7 @@ def run_demo(scenario: str, generated: int, steps: int, seed: int, out: Path, po
         labels += [title] if env.num_envs == 1 else [f"{title} #{i}" for i in range(env.num_envs)]
     frames = []
     collisions = [np.zeros((env.num_envs, len(COLLISION_TERMS)), int) for _, env in envs]
-    for t in tqdm(range(steps), desc=f"milo demo ({name})", disable=quiet, unit="step"):
+    for _ in tqdm(range(steps), desc=f"milo demo ({name})", disable=quiet, unit="step"):
         panels = []
         for k, (_, env) in enumerate(envs):
             for e in range(env.num_envs):
