@@ -126,3 +126,8 @@ def test_speed_scales_the_whole_command():
     env.set_speed(0.45)
     twist = env.action_to_twist(np.array([[0.0, 1.0, 1.0]], np.float32))
     assert twist[0] == pytest.approx([0.45, 0.75, 0.25])
+
+
+def test_unknown_backend_is_named():
+    with pytest.raises(ValueError, match="unknown simulator backend 'cuda'.*numba-cpu"):
+        make_vec_env(1, backend="cuda")

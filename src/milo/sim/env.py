@@ -26,6 +26,7 @@ from numba import njit
 from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, integrate_twist
 from milo.rates import RATES
 from milo.sim import kernels
+from milo.sim.backends import get_backend
 from milo.sim.generate import WorldGenConfig, generate_world
 from milo.sim.noise import gap_bank
 from milo.sim.rewards import COLLISION_TERMS, RewardConfig, reward_terms, weigh
@@ -80,6 +81,8 @@ class SimConfig:
     limits: VelocityLimits = LIMITS
     geometry: RobotGeometry = GO2
     variation: ScenarioVariation = field(default_factory=ScenarioVariation)
+    backend: str = "numba-cpu"
+    """Kernel backend (``milo.sim.backends``)."""
 
 
 @njit(cache=True)
@@ -134,6 +137,7 @@ class BatchedGuideDogEnv:
             raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least 8, got {size}")
         self.num_envs = num_envs
         self.autoreset = autoreset
+        self._kernels = get_backend(self.cfg.backend)
         self.res_m = metres_per_px(self.cfg.viewport_m, size)
         k = BEV_SIZE_PX // size
         # coarse pixel r samples fine pixel r*k + k//2; for even k that centre is half a fine
@@ -269,7 +273,7 @@ class BatchedGuideDogEnv:
         if rng.random() < self.cfg.gap_prob:
             tile = self._gaps[rng.integers(len(self._gaps))]
             row, col = rng.integers(0, tile.shape[0], 2)
-            kernels.bake_gaps(self.grids[e], tile, int(row), int(col))
+            self._kernels.bake_gaps(self.grids[e], tile, int(row), int(col))
 
     def set_speed(self, speed_mps: float | np.ndarray) -> None:
         """Walking speed of every env (the D-pad's up/down); the whole command scales with it."""
@@ -293,7 +297,7 @@ class BatchedGuideDogEnv:
         if shift:
             self._buf ^= 1
         out = self._obs[self._buf]
-        kernels.render_batch(
+        self._kernels.render_batch(
             out, prev, shift, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid,
             self.poses, self.obstacles, self.n_obstacles,
             self.peds, self.handlers, self._half[0], self._half[1], self.res_m, self._view_offset_m,
@@ -304,7 +308,7 @@ class BatchedGuideDogEnv:
         """Re-render (fresh stack, no shift) the given envs into the current buffer."""
         out = self._obs[self._buf]
         sub = np.ascontiguousarray(out[envs])
-        kernels.render_batch(
+        self._kernels.render_batch(
             sub, sub, False, self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid[envs],
             self.poses[envs], self.obstacles[envs],
             self.n_obstacles[envs], self.peds[envs], self.handlers[envs], self._half[0], self._half[1], self.res_m,
@@ -320,7 +324,7 @@ class BatchedGuideDogEnv:
         patch_px = int(math.ceil(2.0 * (rc.outer_radius_m + 0.1) / self.cfg.reward_patch_res_m))
         reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
         patch_px = max(patch_px, int(math.ceil(2.0 * (reach + 0.1) / self.cfg.reward_patch_res_m)))
-        kernels.reward_features(
+        self._kernels.reward_features(
             collisions, occupancy, patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
             self.cfg.map_res_m, self.env_grid, self.poses, self.obstacles, self.n_obstacles, self.peds,
             self.handlers, self._half[0], self._half[1], rc.inner_radius_m, rc.outer_radius_m,
