@@ -174,8 +174,9 @@ def _pedestrians(
         offset_line = line + lateral * polyline_normals(line)
         speed = float(rng.uniform(*cfg.pedestrian_speed_range_mps))
         if on_robot_road and rng.random() < cfg.overtaking_prob:
-            # from behind, faster than the robot: walks the line forward
-            s0 = max(0.0, s_robot - rng.uniform(1.0, 6.0))
+            # from behind, faster than the robot: walks the line forward, starting clear of the
+            # handler so that no episode opens with an unavoidable collision
+            s0 = max(0.0, s_robot - rng.uniform(2.5, 8.0))
             speed = max(speed, 1.3)
             route = offset_line[np.searchsorted(s, s0):]
         else:
