@@ -1,0 +1,132 @@
+"""``milo eval``: run controllers on scenarios and write JSON results or the comparison report.
+
+    milo eval --controller costmap --scenarios s_bridge bin_planter --episodes 5 --json out.json
+    milo eval --controller policy --policy policies/milo.pt --speed 1.2 --generated 20 --json out.json
+    milo eval --compare --policy policies/milo.pt --episodes 5 --out docs/eval
+    milo eval --compare runs/*.json --out docs/eval        # report from earlier --json results
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+POLICY_SPEEDS_MPS: tuple[float, ...] = (0.6, 0.9, 1.2)
+"""The policy's walking speeds in the comparison, as in the paper."""
+COSTMAP_SPEED_MPS = 0.9
+"""The costmap's fixed speed in the comparison."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("eval", help="evaluate controllers on scenarios (metrics JSON, comparison report)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", default=None, help="policy | costmap")
+    p.add_argument("--policy", type=Path, default=None, help="TorchScript policy file (controller 'policy')")
+    p.add_argument("--scenarios", nargs="+", default=None, metavar="PATH",
+                   help="scenario files or names from the shipped library (default: all shipped; none with "
+                        "--generated only)")
+    p.add_argument("--episodes", type=int, default=3, help="runs per scenario (seeded variation)")
+    p.add_argument("--generated", type=int, default=0, metavar="K", help="also run K generated episodes")
+    p.add_argument("--speed", type=float, default=None, metavar="MPS", help="walking speed (default: scenario's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-steps", type=int, default=None, help="cap steps per episode (smoke tests)")
+    p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results here")
+    p.add_argument("--compare", nargs="*", type=Path, default=None, metavar="JSON",
+                   help="write the comparison report: from these result files, or (none given) by running the "
+                        "costmap at 0.9 m/s and, with --policy, the policy at 0.6/0.9/1.2 m/s")
+    p.add_argument("--out", type=Path, default=Path("docs/eval"), help="report folder (with --compare)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _scenarios(args: argparse.Namespace) -> list[tuple[str, object, str]]:
+    from milo.world.scenario import SCENARIO_DIR, list_scenarios, load_scenario
+
+    paths = args.scenarios
+    if paths is None:
+        paths = [] if args.generated and args.compare is None else [str(p) for p in list_scenarios()]
+    out = []
+    for p in paths:
+        world = load_scenario(p)
+        resolved = Path(p) if Path(p).exists() else SCENARIO_DIR / (p if p.endswith(".yaml") else f"{p}.yaml")
+        out.append((world.name, world, str(resolved.resolve())))
+    return out
+
+
+def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, speed: float | None) -> dict:
+    from milo.eval.controllers import make_controller
+    from milo.eval.runner import EvalConfig, run_eval
+
+    controller = make_controller(controller_name, args.policy)
+    cfg = EvalConfig(episodes=args.episodes, seed=args.seed, speed_mps=speed, max_steps=args.max_steps)
+    meta = {"policy": None if args.policy is None or controller_name != "policy" else str(args.policy),
+            "scenario_files": {name: src for name, _, src in scenarios}}
+    return run_eval(controller, [(n, w) for n, w, _ in scenarios], cfg, generated=args.generated,
+                    progress=not args.no_progress, meta=meta)
+
+
+def _print_summary(result: dict) -> None:
+    from milo.eval.report import run_label
+
+    print(run_label(result))
+    for name, sc in result["scenarios"].items():
+        s = sc["summary"]
+        hc = sum(s["collisions"]["handler"].values())
+        rc = sum(s["collisions"]["robot"].values())
+        print(f"  {name:22s} success {s['success_rate']:.2f}  robot coll {rc:3d}  handler coll {hc:3d}  "
+              f"min clear robot {s['min_clearance_m']['robot']['any'] or 0:.2f} m  errors {s['errors']}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from milo.eval.controllers import ControllerError
+    from milo.nav.policy import PolicyFileError
+    from milo.world.scenario import ScenarioError
+
+    if args.episodes < 1 or args.generated < 0:
+        print("milo eval: --episodes must be >= 1 and --generated >= 0", file=sys.stderr)
+        return 2
+    try:
+        if args.compare:
+            from milo.eval.report import write_report
+
+            results = [json.loads(Path(p).read_text()) for p in args.compare]
+            print(write_report(results, args.out))
+            return 0
+        scenarios = _scenarios(args)
+        if args.compare is not None:
+            return _compare(args, scenarios)
+        if args.controller is None:
+            print("milo eval: give --controller policy|costmap (or --compare)", file=sys.stderr)
+            return 2
+        if not scenarios and not args.generated:
+            print("milo eval: nothing to run: give --scenarios and/or --generated K", file=sys.stderr)
+            return 2
+        result = _run_one(args.controller, args, scenarios, args.speed)
+    except (ControllerError, PolicyFileError, ScenarioError, OSError, json.JSONDecodeError) as e:
+        print(f"milo eval: {e}", file=sys.stderr)
+        return 2
+    _print_summary(result)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _compare(args: argparse.Namespace, scenarios: list) -> int:
+    from milo.eval.report import write_report
+
+    runs = [("costmap", COSTMAP_SPEED_MPS)]
+    if args.policy is not None:
+        runs += [("policy", s) for s in POLICY_SPEEDS_MPS]
+    results = []
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, speed in runs:
+        result = _run_one(name, args, scenarios, speed)
+        (args.out / f"results_{name}_{speed:g}.json").write_text(json.dumps(result, indent=1))
+        _print_summary(result)
+        results.append(result)
+    print(write_report(results, args.out))
+    return 0

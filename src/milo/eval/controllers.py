@@ -1,0 +1,128 @@
+"""Controllers the evaluation drives: one small interface, a registry, the policy and the costmap.
+
+A controller maps the BEV stack and a ground-truth context to a body twist (forward m/s,
+lateral m/s, yaw rad/s) at the handler's walking speed. The runner passes every twist through
+the safety filter and converts it to the simulator's normalised action, so both controllers are
+judged behind the same filter and actuator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from milo.eval.scene import SceneGeometry
+from milo.geometry import VelocityLimits
+from milo.nav.costmap import CostmapConfig, CostmapTracker
+from milo.sim import kernels
+from milo.spec import Label, metres_per_px
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class StepContext:
+    """Ground truth at one step that a controller may read (the costmap's camera reads the map)."""
+
+    pose: np.ndarray
+    """(3,) robot x, y, yaw in the world frame."""
+    t_s: float
+    speed_mps: float
+    """Handler's walking speed; the policy's whole command scales with it (as in training)."""
+    scene: SceneGeometry
+    peds: np.ndarray
+    """(P, 3) pedestrians x, y, radius (radius 0 = absent)."""
+
+
+class Controller(Protocol):
+    """What the evaluation drives."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget everything from the previous episode."""
+
+    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
+        """(3,) body twist for the (9, 200, 200) uint8 BEV stack ``obs`` and ``ctx``."""
+
+
+class ControllerError(ValueError):
+    """Unknown controller or a controller that cannot be built (e.g. missing policy file)."""
+
+
+class PolicyController:
+    """A trained TorchScript policy: BEV stack -> normalised action -> twist with its training scaling."""
+
+    name = "policy"
+
+    def __init__(self, path: str | Path) -> None:
+        from milo.nav.policy import load_policy
+
+        self.policy = load_policy(path)
+        m = self.policy.metadata
+        self.limits = VelocityLimits(target_forward_mps=m.target_forward_mps,
+                                     forward_action_scale_mps=m.forward_action_scale_mps,
+                                     max_lateral_mps=m.max_lateral_mps, max_yaw_radps=m.max_yaw_radps)
+        self.source = str(path)
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
+        a = self.policy.act(obs[None])[0].astype(np.float64)
+        lim = self.limits
+        scale = ctx.speed_mps / lim.target_forward_mps
+        return scale * np.array([lim.target_forward_mps + a[0] * lim.forward_action_scale_mps,
+                                 a[1] * lim.max_lateral_mps, a[2] * lim.max_yaw_radps])
+
+
+class CostmapController:
+    """The paper's baseline on the true walkable ground inside its camera view, at the walking speed."""
+
+    name = "costmap"
+
+    def __init__(self, config: CostmapConfig | None = None) -> None:
+        self.tracker = CostmapTracker(config)
+        self.planner = self.tracker.planner
+
+    def reset(self) -> None:
+        self.tracker.reset()
+
+    def walkable_view(self, ctx: StepContext) -> np.ndarray:
+        """(H, W) bool BEV of what the camera's segmentation would call walkable (unmasked by the FOV):
+        true ground, gaps included; walls, obstacles and pedestrians are not floor."""
+        cfg = self.planner.config
+        scene = ctx.scene
+        labels = np.empty((cfg.size_px, cfg.size_px), dtype=np.uint8)
+        obstacles = scene.obstacles if len(scene.obstacles) else np.zeros((1, 6))
+        peds = np.asarray(ctx.peds, dtype=np.float64).reshape(-1, 3)
+        kernels.render_labels(
+            labels, scene.grid, scene.origin[0], scene.origin[1], scene.res_m, kernels.TRUE_GROUND_LUT,
+            ctx.pose[0], ctx.pose[1], ctx.pose[2], metres_per_px(cfg.viewport_m, cfg.size_px),
+            obstacles, len(scene.obstacles), peds if len(peds) else np.zeros((1, 3)), np.zeros(3), ctx.pose,
+            0.0, 0.0, False,
+        )
+        return labels == Label.WALKABLE
+
+    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
+        return self.tracker.step(self.walkable_view(ctx) & self.planner.visible, ctx.pose, ctx.speed_mps)
+
+
+CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "policy": PolicyController,
+    "costmap": CostmapController,
+}
+"""Controller name -> factory; ``policy`` takes the policy file path."""
+
+
+def make_controller(name: str, policy_path: str | Path | None = None) -> Controller:
+    """Build a controller by name, with a clear error for unknown names or a missing policy file."""
+    if name not in CONTROLLERS:
+        raise ControllerError(f"unknown controller {name!r}: expected one of {sorted(CONTROLLERS)}")
+    if name == "policy":
+        if policy_path is None:
+            raise ControllerError("controller 'policy' needs a policy file (--policy FILE)")
+        return CONTROLLERS[name](policy_path)
+    return CONTROLLERS[name]()

@@ -1,0 +1,254 @@
+"""The comparison report: one Markdown file with PNG plots and trajectory pictures per scenario.
+
+It reads evaluation results (``runner.run_eval`` dicts, e.g. loaded from ``--json`` files) and
+puts the runs side by side like the paper's figures: robot (solid) and handler (dashed)
+trajectories over the map, collisions marked with an X. It then states, scenario by scenario,
+whether the paper's finding holds here (the policy protects the handler; the costmap has a
+handler collision in every bridge and bin run) and lists the policy's weak spots.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from milo.eval.metrics import AGENTS, COLLISION_KINDS, FAILING_KINDS
+from milo.world.model import World
+from milo.world.raster import rasterize
+from milo.world.scenario import load_scenario
+
+PAPER_SCENARIOS: dict[str, str] = {
+    "s_bridge": "costmap: a handler collision with the course boundary in every run; policy: none",
+    "bin_planter": "costmap: a handler collision with the bin in every run; policy: none",
+}
+"""Scenarios of the paper's measured experiments and what it found."""
+
+RUN_COLOURS: dict[str, str] = {"costmap": "#00bcd4", "policy": "#e91e63"}
+"""Costmap cyan, policy pink, as in the paper's figures (shaded by speed)."""
+
+
+def run_label(result: dict) -> str:
+    """``controller @ speed`` of one result."""
+    speed = result.get("speed_mps")
+    return f"{result['controller']} @ {'scenario speed' if speed is None else f'{speed:g} m/s'}"
+
+
+def _handler_hit(e: dict, kinds: tuple[str, ...] = COLLISION_KINDS) -> bool:
+    return e.get("status") == "ok" and any(e["collisions"]["handler"][k] for k in kinds)
+
+
+def _fmt(v: float | None, digits: int = 2) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def _pair(d: dict) -> str:
+    """``robot / handler`` of a per-agent dict, one decimal."""
+    return f"{_fmt(d['robot'], 1)} / {_fmt(d['handler'], 1)}"
+
+
+def _colour(result: dict, results: list[dict]) -> tuple[float, ...]:
+    from matplotlib.colors import to_rgb
+
+    same = [r for r in results if r["controller"] == result["controller"]]
+    k = same.index(result)
+    base = np.array(to_rgb(RUN_COLOURS.get(result["controller"], "#607d8b")))
+    shade = 0.55 + 0.45 * (k + 1) / len(same)
+    return tuple(np.clip(base * shade, 0, 1))
+
+
+def draw_world(ax: object, world: World, t_max_s: float) -> None:
+    """The map (walkable grey, walls red, obstacles blue, pedestrian paths yellow) on ``ax``."""
+    import matplotlib.patches as mpatches
+
+    raster = rasterize(world)
+    rgb = np.full((*raster.labels.shape, 3), 1.0)
+    rgb[raster.labels == 1] = 0.82
+    rgb[raster.labels == 2] = (0.85, 0.1, 0.1)
+    h, w = raster.labels.shape
+    x0, y0 = raster.origin_xy_m
+    ax.imshow(rgb, origin="lower", extent=(x0, x0 + w * raster.res_m, y0, y0 + h * raster.res_m))
+    for o in world.obstacles:
+        if o.shape == "cylinder":
+            ax.add_patch(mpatches.Circle(o.center, o.radius_m, color="#1a3cff"))
+        else:
+            lx, ly = o.size_m
+            c, s = np.cos(o.yaw_rad), np.sin(o.yaw_rad)
+            corner = np.array(o.center) - (c * lx / 2 - s * ly / 2, s * lx / 2 + c * ly / 2)
+            ax.add_patch(mpatches.Rectangle(corner, lx, ly, angle=np.degrees(o.yaw_rad), color="#1a3cff"))
+    for tr in world.pedestrians:
+        keep = tr.times_s <= t_max_s
+        ax.plot(tr.xy[keep, 0], tr.xy[keep, 1], color="#e6c200", lw=1.0, alpha=0.7)
+    ax.plot(*world.start[:2], marker="o", color="k", ms=4)
+    if world.goal is not None:
+        ax.add_patch(mpatches.Circle(world.goal.center, world.goal.radius_m, fill=False, ls=":", color="green"))
+    ax.set_aspect("equal")
+    ax.set_xlim(x0 + 2.5, x0 + w * raster.res_m - 2.5)
+    ax.set_ylim(y0 + 2.5, y0 + h * raster.res_m - 2.5)
+
+
+def trajectory_figure(world: World, runs: list[tuple[str, tuple[float, ...], list[dict]]], path: Path) -> Path:
+    """One panel per run: every episode's robot (solid) and handler (dashed) path, collisions as X."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(runs), figsize=(4.2 * len(runs), 4.2), squeeze=False)
+    for ax, (label, colour, episodes) in zip(axes[0], runs, strict=True):
+        ok = [e for e in episodes if e.get("trajectory")]
+        t_max = max((len(e["trajectory"]["robot"]) * e["trajectory"]["dt_s"] for e in ok), default=0.0)
+        draw_world(ax, world, t_max)
+        for e in ok:
+            robot = np.array(e["trajectory"]["robot"])
+            handler = np.array(e["trajectory"]["handler"])
+            ax.plot(robot[:, 0], robot[:, 1], color=colour, lw=1.4)
+            ax.plot(handler[:, 0], handler[:, 1], color=colour, lw=1.0, ls="--")
+            for step, term in e["trajectory"]["collisions"]:
+                if term.split("_")[1] in FAILING_KINDS:
+                    xy = robot[step, :2] if term.endswith("_robot") else handler[step]
+                    ax.plot(*xy, marker="x", color="k", ms=7, mew=1.8)
+        ax.set_title(label, fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(f"{world.name}: robot solid, handler dashed, X = wall/obstacle/pedestrian contact", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _bar_plot(names: list[str], results: list[dict], value: object, ylabel: str, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names)), 3.4))
+    width = 0.8 / max(len(results), 1)
+    for k, r in enumerate(results):
+        ys = [value(r["scenarios"][n]) if n in r["scenarios"] else np.nan for n in names]
+        ys = [np.nan if y is None else y for y in ys]
+        ax.bar(np.arange(len(names)) + (k - (len(results) - 1) / 2) * width, ys, width, label=run_label(r),
+               color=_colour(r, results))
+    ax.set_xticks(np.arange(len(names)), names, rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _finding(name: str, results: list[dict]) -> str:
+    """Whether the paper's handler finding holds for one scenario, with the counts."""
+    counts = []
+    rate: dict[str, list[float]] = {"costmap": [], "policy": []}
+    for r in results:
+        sc = r["scenarios"].get(name)
+        if sc is None:
+            continue
+        eps = sc["episodes"]
+        hits = sum(_handler_hit(e) for e in eps)
+        counts.append(f"{run_label(r)}: {hits}/{len(eps)}")
+        rate.setdefault(r["controller"], []).append(hits / max(len(eps), 1))
+    cm, po = rate["costmap"], rate["policy"]
+    if not cm or not po:
+        verdict = "not tested (needs both controllers)"
+    elif name in PAPER_SCENARIOS:
+        verdict = ("holds" if min(cm) == 1.0 and max(po) == 0.0 else
+                   "partly holds (the policy's handler is hit less often)" if max(po) < min(cm) else "does not hold")
+    else:
+        verdict = ("policy protects the handler better" if max(po) < min(cm) else
+                   "no handler collisions either way" if max(po) == 0 and max(cm) == 0 else
+                   "the policy does not protect the handler better")
+    return f"{verdict} — episodes with a handler collision (any kind, incl. off the walkable area): " + \
+        "; ".join(counts)
+
+
+def _weak_spots(results: list[dict], names: list[str]) -> list[str]:
+    lines = []
+    for r in results:
+        if r["controller"] != "policy":
+            continue
+        for n in names:
+            s = r["scenarios"].get(n, {}).get("summary")
+            if not s:
+                continue
+            robot = {k: v for k, v in s["collisions"]["robot"].items() if v}
+            under = s["time_under_m_s"]["0.25"]["robot"]
+            bits = []
+            if robot:
+                bits.append("robot collisions " + ", ".join(f"{k} {v}" for k, v in robot.items()))
+            if under:
+                bits.append(f"robot under 0.25 m for {under:.1f} s per episode")
+            if s["success_rate"] is not None and s["success_rate"] < 1.0:
+                bits.append(f"success {s['success_rate']:.0%}")
+            if s["errors"]:
+                bits.append(f"{s['errors']} failed episodes")
+            if bits:
+                lines.append(f"- {run_label(r)}, {n}: " + "; ".join(bits))
+    return lines
+
+
+def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo evaluation") -> Path:
+    """Write ``REPORT.md`` with its PNGs into ``out_dir``; returns the Markdown path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(n for r in results for n in r["scenarios"]))
+    md = [f"# {title}", ""]
+    md += ["Runs: " + ", ".join(f"`{run_label(r)}` ({r['episodes_per_scenario']} episodes per scenario, "
+                                 f"seed {r['seed']}, commit {r.get('commit')})" for r in results), ""]
+    md += ["Success = goal reached within the time limit with no wall, obstacle or pedestrian contact of "
+           "robot or handler. Collisions are events (a long scrape is one). Clearances are measured on the "
+           "world's geometry from the robot's footprint and the handler's circle.", ""]
+    md += ["## Does the paper's finding hold?", ""]
+    md += [f"- **{n}**: " + _finding(n, results) + (f" (paper: {PAPER_SCENARIOS[n]})" if n in PAPER_SCENARIOS else "")
+           for n in names]
+    md += ["", "## The policy's weak spots", ""]
+    weak = _weak_spots(results, names)
+    md += weak or ["- no policy run in these results" if not any(r["controller"] == "policy" for r in results)
+                   else "- none measured"]
+    plots = [
+        ("success.png", "success rate", lambda sc: sc["summary"]["success_rate"]),
+        ("handler_collisions.png", "episodes with a handler collision",
+         lambda sc: float(np.mean([_handler_hit(e) for e in sc["episodes"]]))),
+        ("min_clearance_robot.png", "robot min clearance, mean over episodes (m)",
+         lambda sc: sc["summary"]["mean_min_clearance_m"]["robot"]),
+        ("min_clearance_handler.png", "handler min clearance, mean over episodes (m)",
+         lambda sc: sc["summary"]["mean_min_clearance_m"]["handler"]),
+        ("time_under_025.png", "handler time under 0.25 m (s / episode)",
+         lambda sc: sc["summary"]["time_under_m_s"]["0.25"]["handler"]),
+    ]
+    md += ["", "## Plots", ""]
+    for file, label, fn in plots:
+        _bar_plot(names, results, fn, label, out / file)
+        md.append(f"![{label}]({file})")
+    md += ["", "## Per scenario", ""]
+    for n in names:
+        md += [f"### {n}", ""]
+        md += ["| run | success | time (s) | robot coll. off/wall/obst/ped | handler coll. off/wall/obst/ped | "
+               "min clear. robot / handler (m) | under 0.25 m robot / handler (s) | under 0.5 m robot / handler (s) "
+               "| off walkable robot / handler (m) | speed (m/s) | jerk (m/s³) | filter steps | errors |",
+               "|---" * 13 + "|"]
+        runs = []
+        for r in results:
+            sc = r["scenarios"].get(n)
+            if sc is None:
+                continue
+            s = sc["summary"]
+            coll = ["/".join(str(s["collisions"][a][k]) for k in COLLISION_KINDS) for a in AGENTS]
+            t = s["completion_time_s"]
+            md.append(
+                f"| {run_label(r)} | {_fmt(s['success_rate'])} | {_fmt(t['mean'], 1)} ± {_fmt(t['std'], 1)} | "
+                f"{coll[0]} | {coll[1]} | {_fmt(s['min_clearance_m']['robot']['any'])} / "
+                f"{_fmt(s['min_clearance_m']['handler']['any'])} | "
+                f"{_pair(s['time_under_m_s']['0.25'])} | {_pair(s['time_under_m_s']['0.5'])} | "
+                f"{_fmt(s['off_walkable_m']['robot'], 1)} / {_fmt(s['off_walkable_m']['handler'], 1)} | "
+                f"{_fmt(s['mean_speed_mps'])} | {_fmt(s['jerk_rms_mps3'])} | {_fmt(s['interventions_per_episode'], 1)} "
+                f"| {s['errors']} |")
+            runs.append((run_label(r), _colour(r, results), sc["episodes"]))
+        source = next((r.get("scenario_files", {}).get(n) for r in results if r.get("scenario_files", {}).get(n)), None)
+        if source is not None and runs:
+            picture = trajectory_figure(load_scenario(source), runs, out / f"traj_{n}.png")
+            md += ["", f"![{n} trajectories]({picture.name})"]
+        md.append("")
+    path = out / "REPORT.md"
+    path.write_text("\n".join(md) + "\n")
+    return path

@@ -1,0 +1,16 @@
+# An indoor corridor with a 1.0 m doorway: robot and handler cannot pass side by side, the handler
+# has to fall in behind the robot and come back out after.
+name: narrow_doorway
+paths:
+  - kind: polyline
+    points: [[0, 0], [16, 0]]
+    width_m: 2.4
+    walls: both
+obstacles:
+  - {shape: box, center: [8.0, 0.85], size_m: [0.25, 0.7]}    # door frame, left
+  - {shape: box, center: [8.0, -0.85], size_m: [0.25, 0.7]}   # door frame, right
+start: [1.0, 0.0, 0.0]
+goal: {center: [15.0, 0.0], radius_m: 1.0}
+handler: {side: right, handle_length_m: 1.0}
+speed_mps: 0.9
+time_limit_s: 45
