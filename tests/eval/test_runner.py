@@ -1,0 +1,132 @@
+"""Closed-loop evaluation: safety filter in the loop, failed episodes kept apart, every shipped
+scenario runs for both controllers, bad input gives clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from milo.eval.controllers import ControllerError, CostmapController, StepContext, make_controller
+from milo.eval.runner import EvalConfig, run_eval, twist_to_action
+from milo.sim.env import make_vec_env
+from milo.world.scenario import ScenarioError, list_scenarios, load_scenario, world_from_dict
+
+SHORT = EvalConfig(episodes=1, max_steps=4, keep_trajectories=False)
+
+
+class Straight:
+    """A real (if simple) controller: always asks for 0.9 m/s straight ahead."""
+
+    name = "straight"
+
+    def reset(self) -> None:
+        pass
+
+    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
+        return np.array([0.9, 0.0, 0.0])
+
+
+class NanOnSecondEpisode(Straight):
+    name = "nan_once"
+
+    def __init__(self) -> None:
+        self.episodes = 0
+
+    def reset(self) -> None:
+        self.episodes += 1
+
+    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
+        return np.array([np.nan, 0.0, 0.0]) if self.episodes == 2 else super().command(obs, ctx)
+
+
+def facing_wall() -> object:
+    """A tee: the robot stands on the cross road facing its wall, 0.15 m from the footprint's front."""
+    return world_from_dict({
+        "paths": [{"kind": "polyline", "points": [[0, 0], [4, 0]], "width_m": 2.0, "walls": "both"},
+                  {"kind": "polyline", "points": [[4.6, -3], [4.6, 3]], "width_m": 1.0, "walls": "right"}],
+        "start": [4.6, 0.0, 0.0], "goal": {"center": [0.5, 0.0], "radius_m": 0.5}, "time_limit_s": 5,
+    })
+
+
+def test_a_wall_ahead_stops_the_command() -> None:
+    cfg = EvalConfig(episodes=1, max_steps=3, keep_trajectories=True)
+    result = run_eval(Straight(), [("wall", facing_wall())], cfg, progress=False)
+    e = result["scenarios"]["wall"]["episodes"][0]
+    assert e["status"] == "ok", e.get("error")
+    assert e["interventions"]["slow_forward"] == 3
+    robot = np.array(e["trajectory"]["robot"])
+    assert robot[-1, 0] - robot[0, 0] < 0.05  # it stays put instead of walking into the wall
+    assert e["collisions"]["robot"]["wall"] == 0
+
+
+def test_nan_episode_is_recorded_and_the_others_are_kept() -> None:
+    world = load_scenario("corridor_oncoming")
+    cfg = EvalConfig(episodes=3, max_steps=3, keep_trajectories=False)
+    result = run_eval(NanOnSecondEpisode(), [("c", world)], cfg, progress=False)
+    eps = result["scenarios"]["c"]["episodes"]
+    assert [e["status"] for e in eps] == ["ok", "error", "ok"]
+    assert "FloatingPointError" in eps[1]["error"] and "nan" in eps[1]["error"]
+    assert eps[0]["steps"] == 3 and eps[2]["steps"] == 3
+    summary = result["scenarios"]["c"]["summary"]
+    assert summary["errors"] == 1 and summary["episodes"] == 3
+    assert result["overall"]["errors"] == 1
+
+
+def test_twist_to_action_inverts_the_env() -> None:
+    env = make_vec_env(1, seed=0, scenario="corridor_oncoming", autoreset=False, limits=SHORT.actuator)
+    env.reset(seed=0)
+    env.set_speed(1.2)
+    twist = np.array([0.3, -0.2, 0.1])
+    np.testing.assert_allclose(env.action_to_twist(twist_to_action(twist, env)[None])[0], twist, atol=1e-6)
+    assert twist_to_action(np.array([0.0, 0.0, 0.0]), env)[0] == pytest.approx(-1.0)  # a stop is reachable
+
+
+@pytest.mark.parametrize("path", list_scenarios(), ids=lambda p: p.stem)
+def test_every_shipped_scenario_runs_for_costmap_and_policy(path: Path, random_policy: Path) -> None:
+    world = load_scenario(path)
+    assert world.goal is not None and world.time_limit_s > 0
+    for controller in (CostmapController(), make_controller("policy", random_policy)):
+        result = run_eval(controller, [(world.name, world)], SHORT, progress=False)
+        e = result["scenarios"][world.name]["episodes"][0]
+        assert e["status"] == "ok", e.get("error")
+        assert e["steps"] == 4
+
+
+def test_generated_episodes_run() -> None:
+    result = run_eval(CostmapController(), [], SHORT, generated=2, progress=False)
+    eps = result["scenarios"]["generated"]["episodes"]
+    assert [e["status"] for e in eps] == ["ok", "ok"]
+
+
+def test_unknown_controller_and_missing_policy(tmp_path: Path) -> None:
+    with pytest.raises(ControllerError, match="unknown controller 'pid'"):
+        make_controller("pid")
+    with pytest.raises(ControllerError, match="needs a policy file"):
+        make_controller("policy")
+    from milo.nav.policy import PolicyFileError
+
+    with pytest.raises(PolicyFileError, match="not found"):
+        make_controller("policy", tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("paths: [{kind: polyline, points: [[0, 0], [5, 0]], width_m: 1.0}]\nstart: [2, 3, 0]\n",
+     "key 'start'.*off the walkable ground"),
+    ("paths:\n  - {kind: polyline, points: [[0, 0], [5, 0]], width_m: 1.0}\n"
+     "  - {kind: polyline, points: [[0, 6], [5, 6]], width_m: 1.0}\n"
+     "start: [1, 0, 0]\ngoal: {center: [4, 6], radius_m: 0.5}\n", "key 'goal'.*no walkable route"),
+    ("paths: [{kind: spline, points: [[0, 0], [5, 0]], width_m: 1.0}]\nstart: [1, 0, 0]\n",
+     r"key 'paths\[0\].kind': expected one of"),
+    ("paths: [{kind: polyline, points: [[0, 0], [5, 0]], width_m: -1}]\nstart: [1, 0, 0]\n",
+     r"key 'paths\[0\].width_m': expected a positive number"),
+    ("paths: [{kind: polyline, points: [[0, 0], [5, 0]], width_m: 1}]\nstart: [1, 0, 0]\nspeed: 2\n",
+     "key 'speed'"),
+])
+def test_malformed_and_contradictory_scenarios(tmp_path: Path, text: str, match: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(path)
+    assert str(path) in str(info.value)
