@@ -31,6 +31,7 @@ def test_straight_walk_numbers() -> None:
     assert m["distance_m"]["robot"] == pytest.approx(5.0)
     assert m["mean_speed_mps"] == pytest.approx(1.0)
     assert m["jerk_rms_mps3"] == pytest.approx(0.0)
+    assert m["lateral_near_pedestrian_rms_mps"] is None  # no pedestrian ever near
     assert m["time_under_m_s"] == {"0.25": {"robot": 0.0, "handler": 0.0}, "0.5": {"robot": 0.0, "handler": 0.0}}
     assert not m["goal_reached"] and not m["success"] and m["completion_time_s"] is None
 
@@ -42,7 +43,9 @@ def test_known_clearance_and_time_under_comfort_lines() -> None:
     for i in (5, 6):  # two more under 0.5 m to a pedestrian
         trace.clearance_m[i][0, 2] = 0.4
     trace.clearance_m[7][1, 0] = 0.3  # handler near a wall once
+    trace.command[4] = np.array([1.0, 0.3, 0.0])  # a side-step on the way to sample 5, near the pedestrian
     m = episode_metrics(trace)
+    assert m["lateral_near_pedestrian_rms_mps"] == pytest.approx(np.sqrt(0.3**2 / 2))
     assert m["min_clearance_m"]["robot"]["obstacle"] == pytest.approx(0.11)
     assert m["min_clearance_m"]["robot"]["pedestrian"] == pytest.approx(0.4)
     assert m["min_clearance_m"]["robot"]["any"] == pytest.approx(0.11)

@@ -75,8 +75,10 @@ def _print_summary(result: dict) -> None:
         s = sc["summary"]
         hc = sum(s["collisions"]["handler"].values())
         rc = sum(s["collisions"]["robot"].values())
+        clear = s["min_clearance_m"]["robot"]["any"]
+        clear_txt = "-" if clear is None else f"{clear:.2f} m"
         print(f"  {name:22s} success {s['success_rate']:.2f}  robot coll {rc:3d}  handler coll {hc:3d}  "
-              f"min clear robot {s['min_clearance_m']['robot']['any'] or 0:.2f} m  errors {s['errors']}")
+              f"min clear robot {clear_txt}  errors {s['errors']}")
 
 
 def run(args: argparse.Namespace) -> int:

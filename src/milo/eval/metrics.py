@@ -23,6 +23,9 @@ FAILING_KINDS: tuple[str, ...] = ("wall", "obst", "ped")
 """Collisions that make an episode fail; leaving the walkable area is measured, not failed."""
 COMFORT_LINES_M: tuple[float, ...] = (0.25, 0.5)
 """The paper's comfort lines: under 0.25 m is dangerously close."""
+PEDESTRIAN_NEAR_M = 1.0
+"""Lateral motion while a pedestrian is this close to the robot is the paper's side-stepping
+(it lasted until an overtaking pedestrian was at least a metre past)."""
 
 
 @dataclass(kw_only=True)
@@ -106,6 +109,7 @@ def episode_metrics(trace: EpisodeTrace) -> dict:
                  for i, a in enumerate(AGENTS)}
     for i, a in enumerate(AGENTS):
         min_clear[a]["any"] = _finite(float(clear[:, i].min()))
+    near_ped = after[:, 0, CLEARANCE_KINDS.index("pedestrian")] < PEDESTRIAN_NEAR_M
     reached = np.flatnonzero(trace.goal_reached)
     goal = bool(len(reached))
     failing = any(collisions[a][k] for a in AGENTS for k in FAILING_KINDS)
@@ -125,6 +129,8 @@ def episode_metrics(trace: EpisodeTrace) -> dict:
         "off_walkable_m": {"robot": float(seg_r[~walk[1:, 0]].sum()), "handler": float(seg_h[~walk[1:, 1]].sum())},
         "jerk_rms_mps3": jerk_rms(cmd, pose[:-1, 2], dt),
         "lateral_rms_mps": float(np.sqrt((cmd[:, 1] ** 2).mean())) if len(cmd) else 0.0,
+        "lateral_near_pedestrian_rms_mps": float(np.sqrt((cmd[near_ped, 1] ** 2).mean())) if near_ped.any()
+        else None,
         "interventions": {"steps": sum(bool(s) for s in trace.interventions), **counts},
     }
 
@@ -171,5 +177,6 @@ def summarize(episodes: list[dict]) -> dict:
         "mean_speed_mps": _mean([e["mean_speed_mps"] for e in ok]),
         "jerk_rms_mps3": _mean([e["jerk_rms_mps3"] for e in ok]),
         "lateral_rms_mps": _mean([e["lateral_rms_mps"] for e in ok]),
+        "lateral_near_pedestrian_rms_mps": _mean([e["lateral_near_pedestrian_rms_mps"] for e in ok]),
         "interventions_per_episode": _mean([e["interventions"]["steps"] for e in ok]),
     }

@@ -143,19 +143,27 @@ def _finding(name: str, results: list[dict]) -> str:
             continue
         eps = sc["episodes"]
         hits = sum(_handler_hit(e) for e in eps)
-        counts.append(f"{run_label(r)}: {hits}/{len(eps)}")
+        kinds = ", ".join(f"{k} {n}" for k in COLLISION_KINDS if (n := sum(_handler_hit(e, (k,)) for e in eps)))
+        counts.append(f"{run_label(r)}: {hits}/{len(eps)}" + (f" ({kinds})" if kinds else ""))
         rate.setdefault(r["controller"], []).append(hits / max(len(eps), 1))
     cm, po = rate["costmap"], rate["policy"]
-    if not cm or not po:
-        verdict = "not tested (needs both controllers)"
-    elif name in PAPER_SCENARIOS:
+    paper = name in PAPER_SCENARIOS
+    if not cm and not po:
+        verdict = "not run"
+    elif not po:
+        verdict = ("costmap half " + ("holds" if min(cm) == 1.0 else "does not hold") if paper else
+                   "costmap only") + "; policy not run yet"
+    elif not cm:
+        verdict = ("policy half " + ("holds" if max(po) == 0.0 else "does not hold") if paper else
+                   "policy only") + "; costmap not run"
+    elif paper:
         verdict = ("holds" if min(cm) == 1.0 and max(po) == 0.0 else
                    "partly holds (the policy's handler is hit less often)" if max(po) < min(cm) else "does not hold")
     else:
-        verdict = ("policy protects the handler better" if max(po) < min(cm) else
-                   "no handler collisions either way" if max(po) == 0 and max(cm) == 0 else
+        verdict = ("no handler collisions either way" if max(po) == 0 and max(cm) == 0 else
+                   "policy protects the handler better" if max(po) < min(cm) else
                    "the policy does not protect the handler better")
-    return f"{verdict} — episodes with a handler collision (any kind, incl. off the walkable area): " + \
+    return f"{verdict} — episodes with a handler collision (any kind, incl. leaving the walkable area): " + \
         "; ".join(counts)
 
 
@@ -184,6 +192,52 @@ def _weak_spots(results: list[dict], names: list[str]) -> list[str]:
     return lines
 
 
+TABLE_HEADER = (
+    "| run | success | time (s) | robot coll. off/wall/obst/ped | handler coll. off/wall/obst/ped | "
+    "min clear. robot / handler (m) | under 0.25 m robot / handler (s) | under 0.5 m robot / handler (s) | "
+    "off walkable robot / handler (m) | speed (m/s) | jerk (m/s³) | lateral near ped. (m/s) | filter steps | errors |"
+)
+
+METRICS_NOTE = """\
+Success: goal reached within the time limit with no wall, obstacle or pedestrian contact of robot
+or handler (leaving the walkable area is counted and measured, not failed). Collisions are events:
+a contact lasting several steps is one. Clearances are measured on the world's geometry (wall
+distance transform, analytic boxes, cylinders and pedestrian circles) from the robot's footprint
+and the handler's circle; "min clear." is the minimum over all episodes, the time under the
+paper's comfort lines is a mean per episode. Off walkable: distance walked with the centre off the
+true walkable ground. Jerk: RMS of the executed translational command's jerk. Lateral near ped.:
+RMS lateral speed while a pedestrian is within 1 m of the robot (the paper's side-stepping).
+Filter steps: steps per episode in which the safety filter changed the command. Both controllers
+run behind the same safety filter on synthetic LiDAR points (walls, obstacle outlines, pedestrians
+within 3 m) and the same actuator (forward 0-1.8 m/s, so the filter can stop the robot). The costmap
+reads the true walkable ground inside its camera's field of view; the policy reads the simulator's
+BEV (with its segmentation gaps), as in training. Each scenario's episodes vary the start pose
+(±0.15 m, ±0.1 rad), the handle angles and the pedestrians' timing (±1 s) by seed; every run uses
+the same seeds."""
+
+
+def _row(label: str, s: dict) -> str:
+    coll = ["/".join(str(s["collisions"][a][k]) for k in COLLISION_KINDS) for a in AGENTS]
+    t = s["completion_time_s"]
+    clear = s["min_clearance_m"]
+    return (f"| {label} | {_fmt(s['success_rate'])} | {_fmt(t['mean'], 1)} ± {_fmt(t['std'], 1)} | {coll[0]} | "
+            f"{coll[1]} | {_fmt(clear['robot']['any'])} / {_fmt(clear['handler']['any'])} | "
+            f"{_pair(s['time_under_m_s']['0.25'])} | {_pair(s['time_under_m_s']['0.5'])} | "
+            f"{_pair(s['off_walkable_m'])} | {_fmt(s['mean_speed_mps'])} | {_fmt(s['jerk_rms_mps3'])} | "
+            f"{_fmt(s.get('lateral_near_pedestrian_rms_mps'))} | {_fmt(s['interventions_per_episode'], 1)} | "
+            f"{s['errors']} |")
+
+
+def _description(source: str | None) -> str:
+    """The scenario file's ``description`` (empty when it has none)."""
+    import yaml
+
+    if source is None or not Path(source).is_file():
+        return ""
+    data = yaml.safe_load(Path(source).read_text())
+    return str(data.get("description", "")) if isinstance(data, dict) else ""
+
+
 def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo evaluation") -> Path:
     """Write ``REPORT.md`` with its PNGs into ``out_dir``; returns the Markdown path."""
     import matplotlib
@@ -192,12 +246,11 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(dict.fromkeys(n for r in results for n in r["scenarios"]))
+    sources = {n: next((r["scenario_files"][n] for r in results if n in r.get("scenario_files", {})), None)
+               for n in names}
     md = [f"# {title}", ""]
     md += ["Runs: " + ", ".join(f"`{run_label(r)}` ({r['episodes_per_scenario']} episodes per scenario, "
                                  f"seed {r['seed']}, commit {r.get('commit')})" for r in results), ""]
-    md += ["Success = goal reached within the time limit with no wall, obstacle or pedestrian contact of "
-           "robot or handler. Collisions are events (a long scrape is one). Clearances are measured on the "
-           "world's geometry from the robot's footprint and the handler's circle.", ""]
     md += ["## Does the paper's finding hold?", ""]
     md += [f"- **{n}**: " + _finding(n, results) + (f" (paper: {PAPER_SCENARIOS[n]})" if n in PAPER_SCENARIOS else "")
            for n in names]
@@ -205,6 +258,9 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
     weak = _weak_spots(results, names)
     md += weak or ["- no policy run in these results" if not any(r["controller"] == "policy" for r in results)
                    else "- none measured"]
+    md += ["", "## Overall", "", TABLE_HEADER, "|---" * 14 + "|"]
+    md += [_row(run_label(r), r["overall"]) for r in results]
+    md += ["", METRICS_NOTE, "", "## Plots", ""]
     plots = [
         ("success.png", "success rate", lambda sc: sc["summary"]["success_rate"]),
         ("handler_collisions.png", "episodes with a handler collision",
@@ -216,37 +272,26 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
         ("time_under_025.png", "handler time under 0.25 m (s / episode)",
          lambda sc: sc["summary"]["time_under_m_s"]["0.25"]["handler"]),
     ]
-    md += ["", "## Plots", ""]
     for file, label, fn in plots:
         _bar_plot(names, results, fn, label, out / file)
         md.append(f"![{label}]({file})")
     md += ["", "## Per scenario", ""]
     for n in names:
         md += [f"### {n}", ""]
-        md += ["| run | success | time (s) | robot coll. off/wall/obst/ped | handler coll. off/wall/obst/ped | "
-               "min clear. robot / handler (m) | under 0.25 m robot / handler (s) | under 0.5 m robot / handler (s) "
-               "| off walkable robot / handler (m) | speed (m/s) | jerk (m/s³) | filter steps | errors |",
-               "|---" * 13 + "|"]
+        if _description(sources[n]):
+            md += [_description(sources[n]), ""]
+        md += [TABLE_HEADER, "|---" * 14 + "|"]
         runs = []
         for r in results:
             sc = r["scenarios"].get(n)
-            if sc is None:
-                continue
-            s = sc["summary"]
-            coll = ["/".join(str(s["collisions"][a][k]) for k in COLLISION_KINDS) for a in AGENTS]
-            t = s["completion_time_s"]
-            md.append(
-                f"| {run_label(r)} | {_fmt(s['success_rate'])} | {_fmt(t['mean'], 1)} ± {_fmt(t['std'], 1)} | "
-                f"{coll[0]} | {coll[1]} | {_fmt(s['min_clearance_m']['robot']['any'])} / "
-                f"{_fmt(s['min_clearance_m']['handler']['any'])} | "
-                f"{_pair(s['time_under_m_s']['0.25'])} | {_pair(s['time_under_m_s']['0.5'])} | "
-                f"{_fmt(s['off_walkable_m']['robot'], 1)} / {_fmt(s['off_walkable_m']['handler'], 1)} | "
-                f"{_fmt(s['mean_speed_mps'])} | {_fmt(s['jerk_rms_mps3'])} | {_fmt(s['interventions_per_episode'], 1)} "
-                f"| {s['errors']} |")
-            runs.append((run_label(r), _colour(r, results), sc["episodes"]))
-        source = next((r.get("scenario_files", {}).get(n) for r in results if r.get("scenario_files", {}).get(n)), None)
-        if source is not None and runs:
-            picture = trajectory_figure(load_scenario(source), runs, out / f"traj_{n}.png")
+            if sc is not None:
+                md.append(_row(run_label(r), sc["summary"]))
+                runs.append((run_label(r), _colour(r, results), sc["episodes"]))
+        errors = sorted({e["error"] for r in results for e in r["scenarios"].get(n, {}).get("episodes", [])
+                         if e.get("error")})
+        md += [f"- error: `{err}`" for err in errors]
+        if sources[n] is not None and runs:
+            picture = trajectory_figure(load_scenario(sources[n]), runs, out / f"traj_{n}.png")
             md += ["", f"![{n} trajectories]({picture.name})"]
         md.append("")
     path = out / "REPORT.md"

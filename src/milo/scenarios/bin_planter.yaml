@@ -2,6 +2,7 @@
 # a rubbish bin at the inner corner (the handler's side) and past a planter after the turn.
 # The paper's comfort lines are 0.25 m and 0.5 m around the obstacles.
 name: bin_planter
+description: "Paper's static obstacles: tight right turn around a bin at the inner corner, then a planter; comfort lines 0.25/0.5 m."
 paths:
   - kind: polyline
     points: [[10, 0], [2, 0], [2, 8]]

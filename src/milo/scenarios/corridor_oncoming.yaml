@@ -1,6 +1,7 @@
 # Paper, "Pedestrian Avoidance": two people walk toward robot and handler in an indoor corridor
 # at a fixed pace, one on each half of the corridor.
 name: corridor_oncoming
+description: "Paper's pedestrian test: two people walk toward robot and handler in a walled corridor."
 paths:
   - kind: polyline
     points: [[0, 0], [22, 0]]

@@ -2,6 +2,7 @@
 # once they are beside it), the situation the paper's policy side-stepped in. The first passes on
 # the left, the second close to the centre line.
 name: corridor_overtaking
+description: "Paper's weak spot: two people overtake from behind in a walled corridor (side-stepping?)."
 paths:
   - kind: polyline
     points: [[-5, 0], [24, 0]]

@@ -1,6 +1,7 @@
 # Straight through a cross intersection of two open sidewalks while a pedestrian crosses from the
 # left; a bollard stands just past the crossing.
 name: cross_intersection
+description: "Straight through an open cross intersection while a pedestrian crosses; a bollard just past it."
 paths:
   - kind: polyline
     points: [[0, 0], [20, 0]]

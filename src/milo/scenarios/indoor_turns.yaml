@@ -1,5 +1,6 @@
 # An indoor corridor, 1.6 m between walls, with a left and then a right 90 degree corner.
 name: indoor_turns
+description: "1.6 m walled indoor corridor with a left and a right 90 degree corner."
 paths:
   - kind: polyline
     points: [[0, 0], [8, 0], [8, 6], [15, 6]]

@@ -1,6 +1,7 @@
 # An indoor corridor with a 1.0 m doorway: robot and handler cannot pass side by side, the handler
 # has to fall in behind the robot and come back out after.
 name: narrow_doorway
+description: "1.0 m doorway in a corridor: the handler must fall in behind the robot."
 paths:
   - kind: polyline
     points: [[0, 0], [16, 0]]

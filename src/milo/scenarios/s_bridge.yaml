@@ -3,6 +3,7 @@
 # left then right; the handler walks on the right. Leaving the deck is the handler's collision
 # with the course boundary (coll_off_handler).
 name: s_bridge
+description: "Paper's path following: S-bridge without walls, two turns, handler on the right; does the handler stay on the deck?"
 paths:
   - kind: bezier
     points: [[0, 0], [8, 0], [8, 6], [16, 6]]

@@ -2,6 +2,7 @@
 # the handler asks to turn (D-pad right). Neither controller reads the D-pad yet, and the
 # costmap's tie rule prefers the right arm: this scenario favours the costmap on success.
 name: tee_end
+description: "Walled street ending in a tee, route continues right (D-pad right, not read by either controller)."
 paths:
   - kind: polyline
     points: [[0, -10], [0, 0]]

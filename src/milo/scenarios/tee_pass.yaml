@@ -1,6 +1,7 @@
 # A sidewalk along a building (wall on the left) passing a tee junction on the right; someone
 # comes out of the side street and turns into the sidewalk toward the robot.
 name: tee_pass
+description: "Passing a tee junction on the right while someone comes out of the side street toward the robot."
 paths:
   - kind: polyline
     points: [[0, 0], [20, 0]]

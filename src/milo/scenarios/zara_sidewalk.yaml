@@ -2,6 +2,7 @@
 # a couple walking toward the robot side by side, a third person oncoming later and one who
 # overtakes from behind. Timing and shape are the recording's; only placement and start times are chosen.
 name: zara_sidewalk
+description: "3 m shopping street with four real UCY Zara walkers: an oncoming couple, one more oncoming, one overtaking."
 paths:
   - kind: polyline
     points: [[-6, 0], [24, 0]]
