@@ -1,0 +1,154 @@
+"""The floor layer: walkable-ground masks projected onto the ground through the camera's homography and
+accumulated in the ``odom`` frame, so ground seen earlier (now beside or behind the robot) stays
+in the BEV.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from milo.perception.camera import PinholeCamera
+from milo.perception.errors import PerceptionInputError, TimestampError
+from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, pixel_to_body
+
+UNSEEN, NOT_WALKABLE, WALKABLE = 0, 1, 2
+"""Floor cell states."""
+
+IGNORE = 255
+"""Mask value of image pixels that must not update the floor (occluded by a detected object)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class FloorConfig:
+    """Resolution, extent and trusted range of the floor layer."""
+
+    res_m: float = 0.02
+    """Cell size (the 4 m BEV's 2 cm pixel)."""
+    window_m: float = 16.0
+    """Side of the square window kept around the robot."""
+    max_range_m: float = 5.0
+    """Ground farther than this from the camera is not trusted (flat-ground error grows with range)."""
+    min_depth_m: float = 0.2
+    """Ground closer than this along the optical axis is ignored."""
+    occlusion_bin_rad: float = math.radians(0.5)
+    """Bearing bins of the LiDAR occlusion test: ground beyond the nearest obstacle in a bin is hidden."""
+    occlusion_margin_m: float = 0.05
+    """Ground up to this far beyond the nearest obstacle still counts as seen."""
+
+
+class FloorGrid:
+    """Accumulated walkable / not-walkable evidence on a window of the ground around the robot."""
+
+    def __init__(self, config: FloorConfig | None = None) -> None:
+        self.config = config or FloorConfig()
+        n = int(round(self.config.window_m / self.config.res_m))
+        self.state = np.zeros((n, n), dtype=np.uint8)
+        """(n, n) cell states; row i covers y in [y0 + i*res, ...), column j covers x in [x0 + j*res, ...)."""
+        self.origin_xy_m = (0.0, 0.0)
+        self._started = False
+        self._stamp_s = -math.inf
+
+    def _recentre(self, xy: np.ndarray) -> None:
+        cfg = self.config
+        n = self.state.shape[0]
+        half = 0.5 * cfg.window_m
+        centre = np.asarray(self.origin_xy_m) + half
+        if self._started and np.all(np.abs(xy - centre) < 0.25 * cfg.window_m):
+            return
+        target = np.floor((xy - half) / cfg.res_m) * cfg.res_m
+        if self._started:
+            sj, si = np.round((target - np.asarray(self.origin_xy_m)) / cfg.res_m).astype(int)
+            out = np.zeros_like(self.state)
+            src = self.state[max(si, 0):n + min(si, 0), max(sj, 0):n + min(sj, 0)]
+            out[max(-si, 0):max(-si, 0) + src.shape[0], max(-sj, 0):max(-sj, 0) + src.shape[1]] = src
+            self.state = out
+        self.origin_xy_m = (float(target[0]), float(target[1]))
+        self._started = True
+
+    def update(self, mask: np.ndarray, camera: PinholeCamera, pose: np.ndarray, stamp_s: float,
+               occluders_xy_m: np.ndarray | None = None) -> int:
+        """Project an image mask (H, W) uint8 of 1 walkable / 0 not / ``IGNORE`` onto the floor seen from
+        ``pose`` and overwrite the cells it covers. Ground hidden behind an obstacle (``occluders_xy_m``
+        (N, 2) odom, e.g. LiDAR occupancy) is left alone: the image shows the obstacle there, not the
+        floor. Returns the number of cells updated."""
+        mask = np.asarray(mask)
+        if mask.dtype != np.uint8 or mask.shape != camera.shape:
+            raise PerceptionInputError(
+                f"floor update: expected a {camera.shape} uint8 mask, got {mask.shape} {mask.dtype}")
+        if stamp_s < self._stamp_s:
+            raise TimestampError(
+                f"floor update at t={stamp_s:.3f} s is older than the last one (t={self._stamp_s:.3f} s)")
+        self._stamp_s = stamp_s
+        pose = np.asarray(pose, dtype=np.float64)
+        self._recentre(pose[:2])
+        cfg = self.config
+        res = cfg.res_m
+        # window of cells around the robot that can be in view
+        span = int(math.ceil((cfg.max_range_m + 0.5) / res))
+        n = self.state.shape[0]
+        ci = int((pose[1] - self.origin_xy_m[1]) / res)
+        cj = int((pose[0] - self.origin_xy_m[0]) / res)
+        i0, i1 = max(0, ci - span), min(n, ci + span)
+        j0, j1 = max(0, cj - span), min(n, cj + span)
+        if i1 <= i0 or j1 <= j0:
+            return 0
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        x0 = self.origin_xy_m[0] + (j0 + 0.5) * res
+        y0 = self.origin_xy_m[1] + (i0 + 0.5) * res
+        # sub-window pixel (j, i) -> world (x, y) -> body ground point -> image pixel
+        to_world = np.array([[res, 0.0, x0], [0.0, res, y0], [0.0, 0.0, 1.0]])
+        to_body = np.array([[c, s, -(c * pose[0] + s * pose[1])], [-s, c, s * pose[0] - c * pose[1]], [0.0, 0.0, 1.0]])
+        m = camera.ground_homography() @ to_body @ to_world
+        size = (j1 - j0, i1 - i0)
+        proj = cv2.warpPerspective(mask, m, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=IGNORE)
+        jj, ii = np.meshgrid(np.arange(size[0]), np.arange(size[1]))
+        wx, wy = x0 + jj * res, y0 + ii * res
+        bx = c * (wx - pose[0]) + s * (wy - pose[1])
+        by = -s * (wx - pose[0]) + c * (wy - pose[1])
+        ground = np.stack([bx, by, np.zeros_like(bx)], axis=-1).reshape(-1, 3)
+        depth = camera.depth_body(ground).reshape(bx.shape)
+        cam = camera.extrinsics.position_m
+        dist = np.hypot(bx - cam[0], by - cam[1])
+        ok = (proj != IGNORE) & (depth > cfg.min_depth_m) & (dist < cfg.max_range_m)
+        if occluders_xy_m is not None and len(occluders_xy_m):
+            ok &= ~self._hidden(occluders_xy_m, np.array([c * cam[0] - s * cam[1], s * cam[0] + c * cam[1]]) + pose[:2],
+                                wx, wy)
+        sub = self.state[i0:i1, j0:j1]
+        sub[ok] = np.where(proj[ok] > 0, WALKABLE, NOT_WALKABLE)
+        return int(ok.sum())
+
+    def _hidden(self, occluders_xy_m: np.ndarray, eye_xy: np.ndarray, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
+        """Cells (wx, wy) farther from ``eye_xy`` than the nearest occluder on their bearing."""
+        cfg = self.config
+        n_bins = int(math.ceil(2 * math.pi / cfg.occlusion_bin_rad))
+        occ = np.asarray(occluders_xy_m, dtype=np.float64).reshape(-1, 2) - eye_xy
+
+        def bins(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+            return (np.floor((np.arctan2(dy, dx) + math.pi) / cfg.occlusion_bin_rad).astype(np.int64)) % n_bins
+
+        nearest = np.full(n_bins, np.inf)
+        np.minimum.at(nearest, bins(occ[:, 0], occ[:, 1]), np.hypot(occ[:, 0], occ[:, 1]))
+        dx, dy = wx - eye_xy[0], wy - eye_xy[1]
+        return np.hypot(dx, dy) > nearest[bins(dx, dy)] + cfg.occlusion_margin_m
+
+    def sample(self, pose: np.ndarray, viewport_m: float = DEFAULT_VIEWPORT_M,
+               size_px: int = BEV_SIZE_PX) -> np.ndarray:
+        """(size_px, size_px) cell states under the BEV pixel centres of a robot at ``pose``."""
+        pose = np.asarray(pose, dtype=np.float64)
+        r, q = np.mgrid[0:size_px, 0:size_px]
+        bx, by = pixel_to_body(r, q, viewport_m, size_px)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        wx = pose[0] + c * bx - s * by
+        wy = pose[1] + s * bx + c * by
+        j = np.floor((wx - self.origin_xy_m[0]) / self.config.res_m).astype(np.int64)
+        i = np.floor((wy - self.origin_xy_m[1]) / self.config.res_m).astype(np.int64)
+        n = self.state.shape[0]
+        inside = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+        out = np.zeros((size_px, size_px), dtype=np.uint8)
+        out[inside] = self.state[i[inside], j[inside]]
+        return out

@@ -1,0 +1,71 @@
+"""Fusion: the perception layers painted into the policy's BEV through ``spec.py``, in paint order.
+
+Inputs are in the ``odom`` frame (walls, objects, pedestrians, floor) or the body frame (handler);
+the output is the (200, 200) label image a robot at ``pose`` sees, with the same conventions
+as ``milo.sim.render_world``: floor < walls < objects < pedestrians < handler < robot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from milo.bev.floor import WALKABLE
+from milo.bev.paint import empty_bev, paint_boxes, paint_discs
+from milo.geometry import GO2, RobotGeometry, world_to_body
+from milo.perception.handle import HandlerEstimate
+from milo.perception.objects import ObjectEstimate, PedestrianEstimate
+from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, Label, check_viewport
+
+
+def _boxes_to_body(pose: np.ndarray, boxes_odom: np.ndarray) -> np.ndarray:
+    boxes = np.asarray(boxes_odom, dtype=np.float64).reshape(-1, 5)
+    out = boxes.copy()
+    out[:, :2] = world_to_body(pose, boxes[:, :2])
+    out[:, 2] = boxes[:, 2] - pose[2]
+    return out
+
+
+def fuse(
+    pose: np.ndarray,
+    *,
+    floor_states: np.ndarray | None = None,
+    wall_bands_odom: np.ndarray | None = None,
+    objects: Sequence[ObjectEstimate] = (),
+    pedestrians: Sequence[PedestrianEstimate] = (),
+    handler: HandlerEstimate | None = None,
+    viewport_m: float = DEFAULT_VIEWPORT_M,
+    size_px: int = BEV_SIZE_PX,
+    geometry: RobotGeometry = GO2,
+) -> np.ndarray:
+    """(size_px, size_px) uint8 BEV labels for a robot at ``pose`` (x, y, yaw in odom).
+
+    ``floor_states`` is a ``FloorGrid.sample`` of the same pose and viewport; ``wall_bands_odom``
+    (N, 5) odom boxes x, y, yaw, half length, half width.
+    """
+    viewport_m = check_viewport(viewport_m)
+    pose = np.asarray(pose, dtype=np.float64)
+    labels = empty_bev(size_px)
+    if floor_states is not None:
+        if floor_states.shape != labels.shape:
+            raise ValueError(f"floor states have shape {floor_states.shape}, expected {labels.shape}")
+        labels[floor_states == WALKABLE] = Label.WALKABLE
+    if wall_bands_odom is not None and len(wall_bands_odom):
+        paint_boxes(labels, _boxes_to_body(pose, wall_bands_odom), Label.WALL, viewport_m)
+    boxes = [(*o.center_xy_m, o.yaw_rad, *o.half_size_m) for o in objects if o.shape == "box"]
+    discs = [(*o.center_xy_m, o.radius_m) for o in objects if o.shape == "disc"]
+    if boxes:
+        paint_boxes(labels, _boxes_to_body(pose, np.array(boxes)), Label.OBJECT, viewport_m)
+    if discs:
+        d = np.array(discs)
+        paint_discs(labels, np.column_stack([world_to_body(pose, d[:, :2]), d[:, 2]]), Label.OBJECT, viewport_m)
+    if pedestrians:
+        p = np.array([(*q.xy_m, q.radius_m) for q in pedestrians])
+        paint_discs(labels, np.column_stack([world_to_body(pose, p[:, :2]), p[:, 2]]), Label.PEDESTRIAN, viewport_m)
+    if handler is not None:
+        paint_discs(labels, np.array([[*handler.xy_body_m, handler.radius_m]]), Label.HANDLER, viewport_m)
+    paint_boxes(labels, np.array([[0.0, 0.0, 0.0, geometry.half_length_m, geometry.half_width_m]]), Label.ROBOT,
+                viewport_m)
+    return labels
+

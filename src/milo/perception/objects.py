@@ -1,0 +1,250 @@
+"""LiDAR occupancy -> walls, objects and pedestrians (the weight-free detector, and the 3-D geometry
+that camera detections are linked to).
+
+Occupied cells are grouped into clusters. A long cluster is a wall; a tall, narrow one seen in
+the latest sweep is a pedestrian (its centre fitted to the sweep's points); anything else is an
+object whose footprint is fitted as a circle or an oriented rectangle, whichever explains the
+surface points better.
+
+LiDAR sees surfaces, the BEV draws solids: a wall cell becomes a band one voxel thick starting
+at the observed surface and extending away from the robot, the same convention as the
+simulator's walls (drawn from the path edge outward, ``SIM_WALL_THICKNESS_M`` thick).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from milo.perception.voxel import Occupancy
+from milo.world.raster import MAP_RES_M, WALL_THICKNESS_M
+
+SIM_WALL_THICKNESS_M = max(1, round(WALL_THICKNESS_M / MAP_RES_M)) * MAP_RES_M
+"""Wall thickness the simulator's raster really draws (whole 4 cm map cells)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ClusterConfig:
+    """Thresholds that sort occupancy clusters into walls, objects and pedestrians."""
+
+    wall_min_extent_m: float = 1.0
+    """Clusters longer than this are walls."""
+    wall_thickness_m: float = SIM_WALL_THICKNESS_M
+    """Thickness of the band painted behind an observed wall surface (as thick as the simulator draws walls)."""
+    pedestrian_min_height_m: float = 1.3
+    """Pedestrian clusters reach at least this high above the ground."""
+    pedestrian_max_extent_m: float = 0.8
+    """Pedestrian clusters are at most this long."""
+    pedestrian_radius_m: float = 0.25
+    """Radius given to a pedestrian in the BEV (and the prior of its circle fit)."""
+    track_gate_m: float = 0.6
+    """A cluster this close to a pedestrian of the previous sweep stays a pedestrian, however little of
+    it the LiDAR sees (near the robot the rings no longer reach a person's head)."""
+    track_min_height_m: float = 0.5
+    """...as long as it is at least this tall."""
+    min_point_height_m: float = 0.15
+    """Sweep points lower than this (odom z) are ground and left out of pedestrian fits."""
+    fresh_s: float = 0.05
+    """A cell hit within this time of the latest sweep counts as seen now."""
+    min_object_thickness_m: float = 0.10
+    """A rectangle fitted to a single visible face is grown away from the robot to at least this."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObjectEstimate:
+    """An obstacle's footprint in odom: an oriented box or a disc."""
+
+    shape: Literal["box", "disc"]
+    """Footprint kind."""
+    center_xy_m: tuple[float, float]
+    """Footprint centre (odom)."""
+    yaw_rad: float = 0.0
+    """Box orientation (odom)."""
+    half_size_m: tuple[float, float] = (0.0, 0.0)
+    """Box half length (along yaw) and half width."""
+    radius_m: float = 0.0
+    """Disc radius."""
+    label: str = "object"
+    """Class name (from a linked camera detection, else 'object')."""
+    points_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    """Surface points of the cluster (odom), for linking to camera boxes."""
+    top_m: float = 0.0
+    """Highest point above the ground."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PedestrianEstimate:
+    """A pedestrian's centre on the ground (odom)."""
+
+    xy_m: tuple[float, float]
+    """Centre (odom)."""
+    radius_m: float
+    """Radius painted in the BEV."""
+    source: str
+    """How the position was measured: 'lidar', 'floor-projection' or 'depth'."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class LidarObjects:
+    """What the occupancy holds, sorted."""
+
+    wall_bands: np.ndarray
+    """(N, 5) odom boxes x, y, yaw, half length, half width: one per wall cell."""
+    objects: list[ObjectEstimate]
+    """Obstacles other than walls and pedestrians."""
+    pedestrians: list[PedestrianEstimate]
+    """Pedestrians seen by the latest sweep."""
+
+
+def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Algebraic (Kasa) circle fit: centre (2,), radius, mean absolute radial residual."""
+    a = np.column_stack([2.0 * xy, np.ones(len(xy))])
+    b = (xy**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    centre = sol[:2]
+    r = math.sqrt(max(sol[2] + centre @ centre, 0.0))
+    return centre, r, float(np.abs(np.linalg.norm(xy - centre, axis=1) - r).mean())
+
+
+def _rect_residual(xy: np.ndarray, centre: np.ndarray, yaw: float, a: float, b: float) -> float:
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = xy - centre
+    lx, ly = np.abs(c * d[:, 0] + s * d[:, 1]), np.abs(-s * d[:, 0] + c * d[:, 1])
+    return float(np.minimum(np.abs(lx - a), np.abs(ly - b)).mean())
+
+
+def fit_footprint(xy: np.ndarray, robot_xy: np.ndarray, config: ClusterConfig) -> ObjectEstimate:
+    """Circle or oriented rectangle through a cluster's surface points, whichever fits better."""
+    (cx, cy), (w, h), ang = cv2.minAreaRect(xy.astype(np.float32))
+    yaw = math.radians(ang)
+    centre = np.array([cx, cy], dtype=np.float64)
+    a, b = 0.5 * w, 0.5 * h
+    # a single visible face gives a thin rectangle: grow it away from the robot
+    normal = np.array([-math.sin(yaw), math.cos(yaw)])
+    if b < 0.5 * config.min_object_thickness_m:
+        grow = 0.5 * config.min_object_thickness_m - b
+        centre = centre + np.sign(normal @ (centre - robot_xy)) * grow * normal
+        b += grow
+    rect_res = _rect_residual(xy, centre, yaw, a, b)
+    if len(xy) >= 4:
+        cc, r, circ_res = fit_circle(xy)
+        facing = (cc - robot_xy) @ (cc - robot_xy) > (xy.mean(axis=0) - robot_xy) @ (xy.mean(axis=0) - robot_xy)
+        if 0.05 < r < 0.8 and facing and circ_res < rect_res:
+            return ObjectEstimate(shape="disc", center_xy_m=(float(cc[0]), float(cc[1])), radius_m=r, points_xy_m=xy)
+    return ObjectEstimate(shape="box", center_xy_m=(float(centre[0]), float(centre[1])), yaw_rad=yaw,
+                          half_size_m=(a, b), points_xy_m=xy)
+
+
+def fit_pedestrian(points_xy: np.ndarray, sensor_xy: np.ndarray, config: ClusterConfig) -> tuple[float, float]:
+    """Centre of a pedestrian from the sweep's points on its visible side: a circle fit when it is
+    plausible, else the points' centroid pushed back by the mean depth of a visible half-circle."""
+    r0 = config.pedestrian_radius_m
+    if len(points_xy) >= 6:
+        c, r, _ = fit_circle(points_xy)
+        if 0.5 * r0 < r < 1.8 * r0 and np.linalg.norm(c - sensor_xy) > np.linalg.norm(points_xy.mean(0) - sensor_xy):
+            return float(c[0]), float(c[1])
+    m = points_xy.mean(axis=0)
+    d = m - sensor_xy
+    d /= max(np.linalg.norm(d), 1e-9)
+    c = m + d * (2.0 / math.pi) * r0
+    return float(c[0]), float(c[1])
+
+
+def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thickness_m: float) -> np.ndarray:
+    """(N, 5) odom boxes for wall cells ``cells`` (N, 2 integer i, j): a band ``thickness_m`` thick from
+    each cell's surface centroid away from the robot, along the local wall direction."""
+    if len(cells) == 0:
+        return np.zeros((0, 5))
+    wall = np.zeros(occ.occupied.shape, dtype=np.float32)
+    wall[cells[:, 0], cells[:, 1]] = 1.0
+    x = np.where(wall > 0, occ.centroid_xy_m[..., 0], 0.0).astype(np.float32)
+    y = np.where(wall > 0, occ.centroid_xy_m[..., 1], 0.0).astype(np.float32)
+
+    def box(a: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(a, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+    n, sx, sy = box(wall), box(x), box(y)
+    sxx, sxy, syy = box(x * x), box(x * y), box(y * y)
+    i, j = cells[:, 0], cells[:, 1]
+    nn = np.maximum(n[i, j], 1.0)
+    mx, my = sx[i, j] / nn, sy[i, j] / nn
+    cxx = sxx[i, j] / nn - mx * mx
+    cxy = sxy[i, j] / nn - mx * my
+    cyy = syy[i, j] / nn - my * my
+    tangent_yaw = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    cen = occ.centroid_xy_m[i, j].astype(np.float64)
+    normal = np.stack([-np.sin(tangent_yaw), np.cos(tangent_yaw)], axis=1)
+    away = cen - robot_xy
+    lone = n[i, j] < 2.5
+    if lone.any():
+        d = away[lone] / np.maximum(np.linalg.norm(away[lone], axis=1, keepdims=True), 1e-9)
+        normal[lone] = d
+        tangent_yaw[lone] = np.arctan2(d[:, 0], -d[:, 1])
+    normal *= np.sign((normal * away).sum(axis=1, keepdims=True) + 1e-12)
+    centre = cen + 0.5 * thickness_m * normal
+    half_len = np.full(len(cells), 0.75 * occ.res_m)
+    return np.column_stack([centre, tangent_yaw, half_len, np.full(len(cells), 0.5 * thickness_m)])
+
+
+def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.ndarray,
+                   sensor_xy_m: np.ndarray, config: ClusterConfig | None = None,
+                   tracked_xy_m: np.ndarray | None = None) -> LidarObjects:
+    """Cluster the occupancy and sort the clusters into walls, objects and pedestrians.
+
+    ``sweep_points_m`` (N, 3) are the latest sweep's motion-corrected points (odom), used to fit
+    pedestrians to where they are now rather than to the map's accumulated voxels;
+    ``tracked_xy_m`` (K, 2) the pedestrians of the previous sweep.
+    """
+    cfg = config or ClusterConfig()
+    tracked = np.zeros((0, 2)) if tracked_xy_m is None else np.asarray(tracked_xy_m, dtype=np.float64).reshape(-1, 2)
+    robot_xy = np.asarray(robot_pose, dtype=np.float64)[:2]
+    grid = occ.occupied.astype(np.uint8)
+    n, comp = cv2.connectedComponents(grid, connectivity=8)
+    res = occ.res_m
+    ox, oy = occ.origin_xy_m
+    pts = np.asarray(sweep_points_m, dtype=np.float64).reshape(-1, 3)
+    pts = pts[pts[:, 2] > cfg.min_point_height_m]
+    pi = np.floor((pts[:, 0] - ox) / res).astype(np.int64)
+    pj = np.floor((pts[:, 1] - oy) / res).astype(np.int64)
+    inside = (pi >= 0) & (pi < grid.shape[0]) & (pj >= 0) & (pj < grid.shape[1])
+    point_comp = np.zeros(len(pts), dtype=np.int64)
+    point_comp[inside] = comp[pi[inside], pj[inside]]
+    wall_cells: list[np.ndarray] = []
+    objects: list[ObjectEstimate] = []
+    pedestrians: list[PedestrianEstimate] = []
+    order = np.argsort(comp.ravel(), kind="stable")
+    flat = comp.ravel()[order]
+    starts = np.searchsorted(flat, np.arange(1, n + 1))
+    for k in range(1, n):
+        idx = order[starts[k - 1]:starts[k]]
+        if len(idx) == 0:
+            continue
+        ij = np.stack(np.unravel_index(idx, grid.shape), axis=1)
+        xy = occ.centroid_xy_m[ij[:, 0], ij[:, 1]].astype(np.float64)
+        top = float(occ.top_m[ij[:, 0], ij[:, 1]].max())
+        fresh = float(occ.last_seen_s[ij[:, 0], ij[:, 1]].max()) >= occ.stamp_s - cfg.fresh_s
+        extent = max(cv2.minAreaRect(xy.astype(np.float32))[1]) + res if len(xy) > 1 else res
+        if extent > cfg.wall_min_extent_m:
+            wall_cells.append(ij)
+            continue
+        near_track = len(tracked) > 0 and float(np.min(np.linalg.norm(tracked - xy.mean(axis=0), axis=1))) \
+            <= cfg.track_gate_m
+        tall = top >= cfg.pedestrian_min_height_m or (near_track and fresh and top >= cfg.track_min_height_m)
+        if tall and extent <= cfg.pedestrian_max_extent_m:
+            if fresh:
+                own = pts[point_comp == k]
+                body = own[:, :2] if len(own) else xy
+                pedestrians.append(PedestrianEstimate(xy_m=fit_pedestrian(body, sensor_xy_m, cfg),
+                                                      radius_m=cfg.pedestrian_radius_m, source="lidar"))
+        else:
+            est = fit_footprint(xy, robot_xy, cfg)
+            objects.append(ObjectEstimate(shape=est.shape, center_xy_m=est.center_xy_m, yaw_rad=est.yaw_rad,
+                                          half_size_m=est.half_size_m, radius_m=est.radius_m, points_xy_m=xy,
+                                          top_m=top))
+    cells = np.concatenate(wall_cells) if wall_cells else np.zeros((0, 2), dtype=np.int64)
+    return LidarObjects(wall_bands=wall_bands(occ, cells, robot_xy, cfg.wall_thickness_m), objects=objects,
+                        pedestrians=pedestrians)
