@@ -56,11 +56,14 @@ def _scenarios(args: argparse.Namespace) -> list[tuple[str, object, str]]:
 
 
 def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, speed: float | None) -> dict:
-    from milo.eval.controllers import make_controller
+    from milo.eval.controllers import PolicyController, make_controller
     from milo.eval.runner import EvalConfig, run_eval
 
     controller = make_controller(controller_name, args.policy)
-    cfg = EvalConfig(episodes=args.episodes, seed=args.seed, speed_mps=speed, max_steps=args.max_steps)
+    # the policy sees the viewport it was trained on; the costmap reads its own 8 m camera view
+    viewport = controller.policy.metadata.viewport_m if isinstance(controller, PolicyController) else 4.0
+    cfg = EvalConfig(episodes=args.episodes, seed=args.seed, speed_mps=speed, max_steps=args.max_steps,
+                     viewport_m=viewport)
     meta = {"policy": None if args.policy is None or controller_name != "policy" else str(args.policy),
             "scenario_files": {name: src for name, _, src in scenarios}}
     return run_eval(controller, [(n, w) for n, w, _ in scenarios], cfg, generated=args.generated,
@@ -127,7 +130,7 @@ def _compare(args: argparse.Namespace, scenarios: list) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for name, speed in runs:
         result = _run_one(name, args, scenarios, speed)
-        (args.out / f"results_{name}_{speed:g}.json").write_text(json.dumps(result, indent=1))
+        (args.out / f"results_{name}_{speed:g}.json").write_text(json.dumps(result, separators=(",", ":")))
         _print_summary(result)
         results.append(result)
     print(write_report(results, args.out))

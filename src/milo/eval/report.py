@@ -102,12 +102,14 @@ def trajectory_figure(world: World, runs: list[tuple[str, tuple[float, ...], lis
             ax.plot(robot[:, 0], robot[:, 1], color=colour, lw=1.4)
             ax.plot(handler[:, 0], handler[:, 1], color=colour, lw=1.0, ls="--")
             for step, term in e["trajectory"]["collisions"]:
+                xy = robot[step, :2] if term.endswith("_robot") else handler[step]
                 if term.split("_")[1] in FAILING_KINDS:
-                    xy = robot[step, :2] if term.endswith("_robot") else handler[step]
                     ax.plot(*xy, marker="x", color="k", ms=7, mew=1.8)
+                else:
+                    ax.plot(*xy, marker=".", color="#ff6d00", ms=3)
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=7)
-    fig.suptitle(f"{world.name}: robot solid, handler dashed, X = wall/obstacle/pedestrian contact", fontsize=9)
+    fig.suptitle(world.name, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -292,7 +294,9 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
         md += [f"- error: `{err}`" for err in errors]
         if sources[n] is not None and runs:
             picture = trajectory_figure(load_scenario(sources[n]), runs, out / f"traj_{n}.png")
-            md += ["", f"![{n} trajectories]({picture.name})"]
+            md += ["", f"![{n} trajectories]({picture.name})", "",
+                   "Robot solid, handler dashed, one line per episode; X: wall, obstacle or pedestrian contact; "
+                   "orange dots: partly off the walkable area; yellow: pedestrian paths; dotted circle: goal."]
         md.append("")
     path = out / "REPORT.md"
     path.write_text("\n".join(md) + "\n")
