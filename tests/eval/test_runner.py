@@ -130,3 +130,27 @@ def test_malformed_and_contradictory_scenarios(tmp_path: Path, text: str, match:
     with pytest.raises(ScenarioError, match=match) as info:
         load_scenario(path)
     assert str(path) in str(info.value)
+
+
+def test_same_seed_same_episode() -> None:
+    world = load_scenario("bin_planter")
+    cfg = EvalConfig(episodes=1, max_steps=12, keep_trajectories=True)
+    a, b = (run_eval(CostmapController(), [("b", world)], cfg, progress=False) for _ in range(2))
+    ea, eb = a["scenarios"]["b"]["episodes"][0], b["scenarios"]["b"]["episodes"][0]
+    assert ea["trajectory"] == eb["trajectory"]
+    other = run_eval(CostmapController(), [("b", world)], EvalConfig(**{**cfg.__dict__, "seed": 7}), progress=False)
+    assert other["scenarios"]["b"]["episodes"][0]["trajectory"]["robot"][0] != ea["trajectory"]["robot"][0]
+
+
+@pytest.mark.parametrize("path", list_scenarios(), ids=lambda p: p.stem)
+def test_shipped_scenarios_are_plausible(path: Path) -> None:
+    """Start on the path and goal reachable (the loader checks), pedestrians walk on the ground."""
+    from milo.spec import Label
+    from milo.world.raster import rasterize
+
+    world = load_scenario(path)
+    raster = rasterize(world)
+    for k, track in enumerate(world.pedestrians):
+        t = np.arange(track.times_s[0], track.times_s[-1], 0.25)
+        on = raster.label_at(np.array([track.position(s) for s in t])) == Label.WALKABLE
+        assert on.mean() >= 0.95, f"{world.name}: pedestrian {k} is on the walkable ground {on.mean():.0%} of the time"

@@ -18,11 +18,12 @@ from milo.world.model import World
 from milo.world.raster import rasterize
 from milo.world.scenario import load_scenario
 
-PAPER_SCENARIOS: dict[str, str] = {
-    "s_bridge": "costmap: a handler collision with the course boundary in every run; policy: none",
-    "bin_planter": "costmap: a handler collision with the bin in every run; policy: none",
+PAPER_SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "s_bridge": ("costmap: a handler collision with the course boundary in every run; policy: none", ("off",)),
+    "bin_planter": ("costmap: a handler collision with the bin in every run; policy: none", ("obst",)),
 }
-"""Scenarios of the paper's measured experiments and what it found."""
+"""Scenarios of the paper's measured experiments: what it found, and the handler collision kinds
+that finding is about (the bridge's boundary is leaving the walkable area)."""
 
 RUN_COLOURS: dict[str, str] = {"costmap": "#00bcd4", "policy": "#e91e63"}
 """Costmap cyan, policy pink, as in the paper's figures (shaded by speed)."""
@@ -139,17 +140,18 @@ def _finding(name: str, results: list[dict]) -> str:
     """Whether the paper's handler finding holds for one scenario, with the counts."""
     counts = []
     rate: dict[str, list[float]] = {"costmap": [], "policy": []}
+    paper = name in PAPER_SCENARIOS
+    judged = PAPER_SCENARIOS[name][1] if paper else COLLISION_KINDS
     for r in results:
         sc = r["scenarios"].get(name)
         if sc is None:
             continue
         eps = sc["episodes"]
-        hits = sum(_handler_hit(e) for e in eps)
+        hits = sum(_handler_hit(e, judged) for e in eps)
         kinds = ", ".join(f"{k} {n}" for k in COLLISION_KINDS if (n := sum(_handler_hit(e, (k,)) for e in eps)))
         counts.append(f"{run_label(r)}: {hits}/{len(eps)}" + (f" ({kinds})" if kinds else ""))
         rate.setdefault(r["controller"], []).append(hits / max(len(eps), 1))
     cm, po = rate["costmap"], rate["policy"]
-    paper = name in PAPER_SCENARIOS
     if not cm and not po:
         verdict = "not run"
     elif not po:
@@ -165,8 +167,8 @@ def _finding(name: str, results: list[dict]) -> str:
         verdict = ("no handler collisions either way" if max(po) == 0 and max(cm) == 0 else
                    "policy protects the handler better" if max(po) < min(cm) else
                    "the policy does not protect the handler better")
-    return f"{verdict} — episodes with a handler collision (any kind, incl. leaving the walkable area): " + \
-        "; ".join(counts)
+    what = "/".join(judged) if paper else "any kind, incl. leaving the walkable area"
+    return f"{verdict} — episodes with a handler collision ({what}; all kinds in brackets): " + "; ".join(counts)
 
 
 def _weak_spots(results: list[dict], names: list[str]) -> list[str]:
@@ -209,7 +211,9 @@ and the handler's circle; "min clear." is the minimum over all episodes, the tim
 paper's comfort lines is a mean per episode. Off walkable: distance walked with the centre off the
 true walkable ground. Jerk: RMS of the executed translational command's jerk. Lateral near ped.:
 RMS lateral speed while a pedestrian is within 1 m of the robot (the paper's side-stepping).
-Filter steps: steps per episode in which the safety filter changed the command. Both controllers
+Filter steps: steps per episode in which the safety filter changed the command. Scripted and
+recorded pedestrians do not yield, so pedestrian contacts include people walking into a robot that
+has stopped. Handler collision kinds: off = the handler's circle partly off the walkable area. Both controllers
 run behind the same safety filter on synthetic LiDAR points (walls, obstacle outlines, pedestrians
 within 3 m) and the same actuator (forward 0-1.8 m/s, so the filter can stop the robot). The costmap
 reads the true walkable ground inside its camera's field of view; the policy reads the simulator's
@@ -254,8 +258,8 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
     md += ["Runs: " + ", ".join(f"`{run_label(r)}` ({r['episodes_per_scenario']} episodes per scenario, "
                                  f"seed {r['seed']}, commit {r.get('commit')})" for r in results), ""]
     md += ["## Does the paper's finding hold?", ""]
-    md += [f"- **{n}**: " + _finding(n, results) + (f" (paper: {PAPER_SCENARIOS[n]})" if n in PAPER_SCENARIOS else "")
-           for n in names]
+    md += [f"- **{n}**: " + _finding(n, results) + (f" (paper: {PAPER_SCENARIOS[n][0]})" if n in PAPER_SCENARIOS
+                                                     else "") for n in names]
     md += ["", "## The policy's weak spots", ""]
     weak = _weak_spots(results, names)
     md += weak or ["- no policy run in these results" if not any(r["controller"] == "policy" for r in results)
