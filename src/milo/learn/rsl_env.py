@@ -4,11 +4,16 @@ Observations go out as a ``TensorDict`` with one image group, ``"bev"``: (N, 9, 
 scaled to [0, 1] (rsl-rl's observation normaliser does not touch image groups, so the scaling
 happens here). rsl-rl's Gaussian policy samples unbounded actions; they are clipped to the
 action box [-1, 1] here, which is the paper's action scaling, before the simulator sees them.
+
+Besides the per-step means of every reward term and collision flag, ``extras["log"]`` carries
+per-episode figures (return, length, share of episodes free of serious collisions) on the steps
+where episodes end, so TensorBoard and the live figure show the quantity the policy is judged by.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import torch
@@ -19,6 +24,10 @@ from milo.sim.env import ACTION_DIM, BatchedGuideDogEnv
 from milo.sim.rewards import COLLISION_TERMS
 
 OBS_GROUP = "bev"
+
+SERIOUS_COLLISIONS: tuple[int, ...] = tuple(k for k, n in enumerate(COLLISION_TERMS) if not n.startswith("coll_off"))
+"""Columns of the wall, obstacle and pedestrian collisions of robot and handler (off-road is not
+one: it is a soft -0.1 penalty in the paper and not part of "collision-free")."""
 
 
 class RslGuideDogEnv(VecEnv):
@@ -34,6 +43,13 @@ class RslGuideDogEnv(VecEnv):
         self.device = torch.device(device)
         self.cfg = dataclasses.asdict(env.cfg)
         self._obs: TensorDict | None = None
+        self._ep_return = np.zeros(self.num_envs)
+        self._ep_hit = np.zeros(self.num_envs, dtype=bool)
+        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+        self.sim_time_s = 0.0
+        """Wall time spent inside the simulator's ``step``, cumulative (for throughput figures)."""
+        self.last_step_end_s = time.perf_counter()
+        """``time.perf_counter()`` at the end of the latest ``step``."""
 
     @property
     def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]
@@ -58,7 +74,9 @@ class RslGuideDogEnv(VecEnv):
         if self._obs is None:
             self.get_observations()
         a = actions.detach().to("cpu", dtype=torch.float32).numpy().clip(-1.0, 1.0)
+        t0 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(a)
+        self.sim_time_s += time.perf_counter() - t0
         self._obs = self._wrap(obs)
         dones = torch.from_numpy(terminated | truncated).to(self.device)
         log: dict[str, float] = {f"/reward/{k}": float(v.mean()) for k, v in info["reward_terms"].items()}
@@ -66,5 +84,24 @@ class RslGuideDogEnv(VecEnv):
         for k, name in enumerate(COLLISION_TERMS):
             log[f"/collision/{name.removeprefix('coll_')}"] = float(coll[:, k].mean())
         log["/speed/forward_mps"] = float(info["twist"][:, 0].mean())
+        log.update(self._episode_log(reward, coll, terminated | truncated))
         extras = {"time_outs": torch.from_numpy(truncated).to(self.device), "log": log}
+        self.last_step_end_s = time.perf_counter()
         return self._obs, torch.from_numpy(reward).to(self.device), dones, extras
+
+    def _episode_log(self, reward: np.ndarray, coll: np.ndarray, done: np.ndarray) -> dict[str, float]:
+        """Per-episode figures of the episodes that ended this step (none: no keys)."""
+        self._ep_return += reward
+        self._ep_len += 1
+        self._ep_hit |= coll[:, list(SERIOUS_COLLISIONS)].any(axis=1)
+        if not done.any():
+            return {}
+        out = {
+            "/episode/return": float(self._ep_return[done].mean()),
+            "/episode/collision_free": float(1.0 - self._ep_hit[done].mean()),
+            "/episode/length": float(self._ep_len[done].mean()),
+        }
+        self._ep_return[done] = 0.0
+        self._ep_len[done] = 0
+        self._ep_hit[done] = False
+        return out

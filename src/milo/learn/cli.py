@@ -1,0 +1,114 @@
+"""``milo train``: train, resume, export and quick-evaluate the navigation policy.
+
+Every ``TrainConfig`` field is a flag (``--num-envs 16``). With ``--resume`` the run's saved
+config is the base and only the flags given are compared against it, so
+``milo train --run-dir runs/a --resume`` continues exactly, ``--max-iterations`` extends a run,
+and any other changed flag is refused. Heavy imports stay inside the functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import typing
+from pathlib import Path
+
+
+def _add_config_flags(p: argparse.ArgumentParser) -> None:
+    from milo.learn.config import TrainConfig
+
+    hints = typing.get_type_hints(TrainConfig)
+    group = p.add_argument_group("training configuration (defaults: TrainConfig, the paper's PPO table)")
+    for f in dataclasses.fields(TrainConfig):  # field defaults, not TrainConfig(): its checks import the sim
+        flag = "--" + f.name.replace("_", "-")
+        hint = hints[f.name]
+        default = f.default
+        if hint is bool:
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                               help=f"default {default}")
+        elif typing.get_origin(hint) is tuple:
+            group.add_argument(flag, dest=f.name, type=typing.get_args(hint)[0], nargs="*", default=argparse.SUPPRESS,
+                               help=f"default {' '.join(map(str, default))}")
+        else:
+            group.add_argument(flag, dest=f.name, type=hint, default=argparse.SUPPRESS, help=f"default {default}")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, object]:
+    from milo.learn.config import TrainConfig
+
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in vars(args).items() if k in names}
+
+
+def _run(args: argparse.Namespace) -> int:
+    from milo.learn.config import TrainConfig
+    from milo.learn.train import CheckpointError, checkpoint_config, export_checkpoint, latest_checkpoint, train
+
+    try:
+        if args.export_only:
+            pt, onnx_path = export_checkpoint(args.export_only, args.out)
+            print(json.dumps({"torchscript": str(pt), "onnx": str(onnx_path)}))
+            return 0
+        run_dir = Path(args.run_dir)
+        if args.quality_curve:
+            return _quality_curve(run_dir, args)
+        overrides = _overrides(args)
+        if args.resume:
+            ckpt = latest_checkpoint(run_dir) if run_dir.is_dir() else None
+            if ckpt is None:
+                raise CheckpointError(f"{run_dir}: nothing to resume (no model_<it>.pt checkpoint)")
+            config = dataclasses.replace(checkpoint_config(ckpt), **overrides)  # type: ignore[arg-type]
+        else:
+            config = TrainConfig(**overrides)  # type: ignore[arg-type]
+        result = train(config, run_dir, resume=args.resume, progress=not args.no_progress)
+        pt, onnx_path = export_checkpoint(result.checkpoint, args.out or run_dir / "policy",
+                                          extra={"command": " ".join(["milo", *sys.argv[1:]])})
+        summary: dict[str, object] = {"checkpoint": str(result.checkpoint), "torchscript": str(pt),
+                                      "onnx": str(onnx_path), "iterations": result.iterations,
+                                      "env_steps": result.env_steps, "wall_s": round(result.wall_s, 1)}
+        if args.eval_episodes:
+            from milo.learn.evaluate import evaluate
+            from milo.nav.policy import load_policy
+
+            ev = evaluate(load_policy(pt), num_episodes=args.eval_episodes).to_dict()
+            (run_dir / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
+            summary["eval"] = ev
+        print(json.dumps(summary, indent=2))
+        return 0
+    except (CheckpointError, ValueError) as e:
+        print(f"milo train: {e}", file=sys.stderr)
+        return 2
+
+
+def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
+    from milo.learn.curve import plot_quality_curve, quality_curve
+
+    rows = quality_curve(run_dir, num_episodes=args.curve_episodes, every=args.curve_every)
+    history = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    plot_quality_curve(rows, history, args.quality_curve, title=run_dir.name)
+    print(json.dumps([{k: r[k] for k in ("it", "wall_s", "env_steps", "success_rate", "mean_forward_mps")}
+                      for r in rows], indent=1))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train the navigation policy with PPO (rsl-rl) on the BEV simulator",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run-dir", default="runs/milo_cnn",
+                   help="run folder: checkpoints, logs, figure (default %(default)s)")
+    p.add_argument("--resume", action="store_true", help="continue the latest checkpoint in --run-dir")
+    p.add_argument("--out", type=Path, default=None,
+                   help="export stem: writes OUT.pt (TorchScript) and OUT.onnx (default RUN_DIR/policy)")
+    p.add_argument("--export-only", type=Path, default=None, metavar="CHECKPOINT",
+                   help="only export CHECKPOINT to --out (no training)")
+    p.add_argument("--eval-episodes", type=int, default=0,
+                   help="after training, evaluate on this many held-out generated episodes")
+    p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
+                   help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
+    p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")
+    p.add_argument("--curve-every", type=int, default=4, help="evaluate every this many checkpoints")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_config_flags(p)
+    p.set_defaults(func=_run)

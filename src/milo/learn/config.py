@@ -1,0 +1,210 @@
+"""Training configuration: one keyword-only dataclass, converted to rsl-rl's dict at the boundary.
+
+Defaults are the paper's PPO table (appendix "Reinforcement Learning"), except where training
+on two CPU cores needs otherwise; each such choice is stated on its field. Where rsl-rl 6.1's
+own defaults differ from the paper:
+
+- learning rate: rsl-rl's ``PPO`` defaults to 1e-3, the paper uses 3e-4. We start at 3e-4.
+- schedule: rsl-rl defaults to ``"adaptive"``, which rescales the learning rate after every
+  mini-batch to keep the policy's KL change near ``desired_kl`` (the paper's 0.01 only means
+  something under it), so 3e-4 is only the starting value. We keep ``"adaptive"``.
+- observation normalisation: the paper's table says "True", but rsl-rl's ``CNNModel``
+  normalises only 1-D groups and never image groups, and our only group is the BEV image. The
+  adapter scales it to [0, 1] instead (``milo.learn.rsl_env``), so the flag is left off.
+- off-road penalty (training only; the simulator keeps the paper's coefficients): with the
+  paper's -0.1 the empty off-road area is the best place to walk, because nothing can be hit
+  there and the outer safety zone is always clear (+1 per step, more than on any walled path),
+  so leaving the path costs 0.2 per step and wins. A first run showed it: the robot's off-road
+  step share rose from 0.70 to 0.81 in 20 iterations (walking straight: 0.60). We train with
+  -1.0 (robot) and -0.5 (handler, who cannot always fit on a 1.1 m path), see ``reward_coeffs``.
+- policy noise: rsl-rl's Gaussian starts at std 1.0; actions are clipped to [-1, 1], where a
+  std of 1.0 puts a third of the samples on the clip and makes the jerk term dominate, so we
+  start at 0.5 (``init_noise_std``).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from milo.spec import BEV_SIZE_PX
+
+CNN_TABLE: dict[str, Any] = {
+    "output_channels": [32, 64, 64],
+    "kernel_size": [8, 4, 3],
+    "stride": [4, 2, 1],
+    "activation": "elu",
+}
+"""The paper's CNN (channels 32/64/64, kernels 8/4/3, strides 4/2/1, ELU), rsl-rl ``CNN`` keywords."""
+
+MIN_OBS_SIZE_PX = 36
+"""Smallest input the paper's CNN accepts (8 + 4 * (4 + 2 * (3 - 1) - 1) px); 40 is the smallest
+divisor of 200 above it."""
+
+RESUME_FREE_FIELDS: frozenset[str] = frozenset({"max_iterations", "time_budget_s", "checkpoint_interval_iters",
+                                                "figure_interval_iters"})
+"""Fields a resumed run may change; any other difference is refused."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Everything that defines a training run (the seed included, so a run can be repeated)."""
+
+    seed: int = 0
+    """Seed of torch, of the envs' worlds and of rsl-rl's mini-batch shuffling."""
+    num_envs: int = 16
+    """Parallel simulated envs (paper: 10; 16 gives 256-sample mini-batches)."""
+    num_steps_per_env: int = 64
+    """Rollout length per env and iteration (paper: 64)."""
+    max_iterations: int = 2000
+    """PPO iterations of the whole run (paper: 2000); a resumed run may raise it."""
+    time_budget_s: float = 0.0
+    """Stop after the first iteration that ends past this much training wall time (all resumed
+    parts included) and save a final checkpoint; 0 means no limit. A resumed run may change it."""
+    reward_coeffs: tuple[str, ...] = ("coll_off_robot=-1.0", "coll_off_handler=-0.5")
+    """``term=coefficient`` overrides of the simulator's reward coefficients, for training only
+    (term names as in ``milo.sim.TERMS``); see the module docstring for why off-road."""
+    obs_size_px: int = 40
+    """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
+    The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
+    centre inside the network, which is what the sim's coarse render does. 40 px (10 cm/px at
+    the 4 m viewport) costs 1.8x less per sample than 50 px and 20x less than 100 px
+    (bench/train.py); the robot is still 7 x 3 px and the handler 5 px across."""
+    viewport_m: float = 4.0
+    """BEV viewport side (the paper trains and deploys at 4 m)."""
+    learning_rate: float = 3e-4
+    """Initial Adam learning rate (paper 3e-4; rsl-rl default 1e-3)."""
+    schedule: str = "adaptive"
+    """``"adaptive"`` (KL-driven, rsl-rl's default and what makes ``desired_kl`` matter) or ``"fixed"``."""
+    desired_kl: float = 0.01
+    clip_param: float = 0.2
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    gamma: float = 0.99
+    lam: float = 0.95
+    """GAE lambda."""
+    entropy_coef: float = 0.01
+    value_loss_coef: float = 1.0
+    """rsl-rl default; the paper does not list it."""
+    max_grad_norm: float = 1.0
+    init_noise_std: float = 0.5
+    """Initial std of the Gaussian policy, in normalised action units (rsl-rl default 1.0)."""
+    actor_hidden_dims: tuple[int, ...] = (256, 256, 256)
+    """MLP after the CNN (rsl-rl default; the paper does not list it)."""
+    critic_hidden_dims: tuple[int, ...] = (256, 256, 256)
+    share_cnn_encoder: bool = False
+    """Share the CNN weights between actor and critic. rsl-rl still runs the shared encoder once
+    per model, so it saves no compute (measured: 2.88 vs 2.96 s per update at 50 px); off keeps
+    the value loss from shaping the policy's features."""
+    num_threads: int = 2
+    """torch intra-op threads (this machine has 2 cores; 1 thread measured 1.9x slower)."""
+    checkpoint_interval_iters: int = 25
+    """Write a checkpoint every this many iterations (and at the end)."""
+    figure_interval_iters: int = 10
+    """Redraw the live training figure every this many iterations."""
+
+    def __post_init__(self) -> None:
+        if self.obs_size_px < MIN_OBS_SIZE_PX or BEV_SIZE_PX % self.obs_size_px:
+            raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least {MIN_OBS_SIZE_PX} (the "
+                             f"smallest image the paper's CNN fits), got {self.obs_size_px}")
+        self.reward_overrides()  # validates names and numbers
+        if self.schedule not in ("adaptive", "fixed"):
+            raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
+        for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
+                     "num_threads", "checkpoint_interval_iters", "figure_interval_iters"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if (self.num_envs * self.num_steps_per_env) % self.num_mini_batches:
+            raise ValueError(f"num_envs * num_steps_per_env ({self.num_envs * self.num_steps_per_env}) must be "
+                             f"divisible by num_mini_batches ({self.num_mini_batches})")
+
+    def reward_overrides(self) -> dict[str, float]:
+        """``reward_coeffs`` as a dict; ``ValueError`` for unknown terms or malformed entries."""
+        from milo.sim.rewards import TERMS
+
+        out = {}
+        for item in self.reward_coeffs:
+            name, sep, value = item.partition("=")
+            if not sep or name not in TERMS:
+                raise ValueError(f"reward_coeffs entry {item!r} must be 'term=coefficient' with term in {TERMS}")
+            try:
+                out[name] = float(value)
+            except ValueError as e:
+                raise ValueError(f"reward_coeffs entry {item!r}: {value!r} is not a number") from e
+        return out
+
+    @property
+    def stride_px(self) -> int:
+        """Pixel stride from the 200 px contract image to the training resolution."""
+        return BEV_SIZE_PX // self.obs_size_px
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (tuples as lists) for checkpoints and metadata."""
+        return json_ready(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Inverse of ``to_dict``; unknown keys are an error so typos do not pass."""
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(data) - set(known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields: {sorted(unknown)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+    def differences(self, other: TrainConfig, ignore: frozenset[str] = RESUME_FREE_FIELDS) -> list[str]:
+        """``"field: a -> b"`` for every field that differs, except ``ignore``."""
+        a, b = self.to_dict(), other.to_dict()
+        return [f"{k}: {a[k]!r} -> {b[k]!r}" for k in a if k not in ignore and a[k] != b[k]]
+
+    def rsl_rl_cfg(self) -> dict[str, Any]:
+        """The ``train_cfg`` dict for rsl-rl's ``OnPolicyRunner`` (a fresh copy each call, because
+        rsl-rl pops keys out of the dict it is given)."""
+        cnn = copy.deepcopy(CNN_TABLE)
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.checkpoint_interval_iters,
+            "obs_groups": {"actor": ["bev"], "critic": ["bev"]},
+            "logger": "tensorboard",
+            "algorithm": {
+                "class_name": "PPO",
+                "learning_rate": self.learning_rate,
+                "schedule": self.schedule,
+                "desired_kl": self.desired_kl,
+                "clip_param": self.clip_param,
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "entropy_coef": self.entropy_coef,
+                "value_loss_coef": self.value_loss_coef,
+                "max_grad_norm": self.max_grad_norm,
+                "share_cnn_encoders": self.share_cnn_encoder,
+            },
+            "actor": {
+                "class_name": "CNNModel",
+                "hidden_dims": list(self.actor_hidden_dims),
+                "activation": "elu",
+                "obs_normalization": False,
+                "cnn_cfg": cnn,
+                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std},
+            },
+            "critic": {
+                "class_name": "CNNModel",
+                "hidden_dims": list(self.critic_hidden_dims),
+                "activation": "elu",
+                "obs_normalization": False,
+                "cnn_cfg": copy.deepcopy(cnn),
+            },
+        }
+
+
+def json_ready(value: Any) -> Any:
+    """Tuples to lists, recursively, so a dict compares equal to its JSON round trip."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    return value

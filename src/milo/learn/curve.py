@@ -1,0 +1,101 @@
+"""Time-to-quality: held-out evaluation of a run's checkpoints against training wall time.
+
+Checkpoints are evaluated at the training resolution (the sim's coarse render, which the
+exported 200 px network reproduces, see ``milo.learn.network``) because it is ~10x cheaper to
+simulate; the shipped policy's final figures come from the 200 px path (``evaluate`` on
+``load_policy``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from milo.learn.evaluate import HELDOUT_SEED, evaluate
+from milo.learn.network import BevPolicy
+from milo.learn.train import CHECKPOINT_RE, policy_from_checkpoint
+
+
+class CoarseActor:
+    """Deterministic actor on coarse (training-resolution) uint8 observations."""
+
+    def __init__(self, policy: BevPolicy) -> None:
+        self.policy = policy
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            out = self.policy.forward_coarse(torch.from_numpy(obs).float().div_(255.0)).numpy()
+        return np.clip(out, -1.0, 1.0).astype(np.float32)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+
+def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 4,
+                  seed: int = HELDOUT_SEED) -> list[dict[str, Any]]:
+    """Evaluate every ``every``-th checkpoint (and the last) of ``run_dir``; rows with wall time,
+    env steps, success rate, forward speed and the 8 collision rates, also written to
+    ``run_dir/quality_curve.json``."""
+    run_dir = Path(run_dir)
+    found = sorted((int(m.group(1)), p) for p in run_dir.glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name)))
+    if not found:
+        raise FileNotFoundError(f"{run_dir}: no checkpoints to evaluate")
+    picked = found[::every] + ([found[-1]] if (len(found) - 1) % every else [])
+    rows = []
+    for it, path in picked:
+        policy, config, infos = policy_from_checkpoint(path)
+        result = evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
+                          viewport_m=config.viewport_m)
+        rows.append({"it": it, "wall_s": infos.get("wall_s"), "env_steps": (it + 1) * config.num_envs
+                     * config.num_steps_per_env, **result.to_dict()})
+    tmp = run_dir / "quality_curve.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    os.replace(tmp, run_dir / "quality_curve.json")
+    return rows
+
+
+def plot_quality_curve(rows: list[dict[str, Any]], history: list[dict[str, Any]], path: str | Path,
+                       title: str = "") -> Path:
+    """Learning curve PNG: held-out success and speed, training return, against wall minutes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2))
+    minutes = [r["wall_s"] / 60.0 for r in rows]
+    a0.plot(minutes, [r["success_rate"] for r in rows], "o-", label="held-out collision-free episodes")
+    a0.plot(minutes, [r["mean_forward_mps"] for r in rows], "s-", label="held-out mean forward speed [m/s]")
+    for name in ("coll_wall_handler", "coll_obst_handler", "coll_ped_handler", "coll_ped_robot"):
+        a0.plot(minutes, [r["collision_rates"][name] for r in rows], lw=1, ls="--", label=f"{name} (episodes)")
+    a0.axhline(0.9, color="k", lw=0.6, ls=":")
+    a0.axhline(0.7, color="grey", lw=0.6, ls=":")
+    a0.set_ylim(0.0, 1.05)
+    a0.set_xlabel("training wall time [min]")
+    a0.legend(fontsize=7)
+    a0.set_title("time to quality (held-out generated episodes)")
+    xs = [h["wall_s"] / 60.0 for h in history if h.get("episode/return") is not None]
+    ys = [h["episode/return"] for h in history if h.get("episode/return") is not None]
+    if ys:
+        k = max(1, len(ys) // 50)
+        smooth = np.convolve(ys, np.ones(k) / k, mode="valid")
+        a1.plot(xs[: len(smooth)], smooth)
+    a1.set_xlabel("training wall time [min]")
+    a1.set_title("training episode return (stochastic policy, smoothed)")
+    for a in (a0, a1):
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

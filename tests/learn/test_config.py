@@ -1,0 +1,56 @@
+"""TrainConfig: paper defaults, validation, the rsl-rl dict, and the resume comparison."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from milo.learn.config import CNN_TABLE, TrainConfig
+
+
+def test_defaults_are_the_papers_ppo_table() -> None:
+    c = TrainConfig()
+    assert (c.clip_param, c.num_learning_epochs, c.num_mini_batches, c.learning_rate) == (0.2, 5, 4, 3e-4)
+    assert (c.gamma, c.lam, c.entropy_coef, c.desired_kl, c.max_grad_norm) == (0.99, 0.95, 0.01, 0.01, 1.0)
+    assert c.num_steps_per_env == 64
+    assert CNN_TABLE == {"output_channels": [32, 64, 64], "kernel_size": [8, 4, 3], "stride": [4, 2, 1],
+                         "activation": "elu"}
+
+
+def test_rsl_rl_cfg_is_a_fresh_copy_each_time() -> None:
+    c = TrainConfig()
+    a = c.rsl_rl_cfg()
+    a["algorithm"].pop("learning_rate")
+    a["actor"]["cnn_cfg"]["output_channels"].append(1)
+    assert c.rsl_rl_cfg()["algorithm"]["learning_rate"] == 3e-4
+    assert CNN_TABLE["output_channels"] == [32, 64, 64]
+
+
+def test_round_trip_and_differences() -> None:
+    c = TrainConfig(seed=3, actor_hidden_dims=(64, 64))
+    assert TrainConfig.from_dict(c.to_dict()) == c
+    assert c.differences(dataclasses.replace(c, max_iterations=9)) == []
+    assert c.differences(dataclasses.replace(c, seed=4)) == ["seed: 3 -> 4"]
+    with pytest.raises(ValueError, match="unknown TrainConfig fields"):
+        TrainConfig.from_dict({"sead": 1})
+
+
+@pytest.mark.parametrize("bad", [{"obs_size_px": 30}, {"obs_size_px": 25}, {"schedule": "cosine"}, {"num_envs": 0},
+                                 {"num_envs": 3, "num_steps_per_env": 3}])
+def test_invalid_configs_are_refused(bad: dict) -> None:
+    with pytest.raises(ValueError):
+        TrainConfig(**bad)
+
+
+def test_training_reward_overrides_reach_the_simulator() -> None:
+    from milo.learn.train import training_rewards
+    from milo.sim import RewardConfig
+
+    coeffs = training_rewards(TrainConfig(reward_coeffs=("coll_off_robot=-1.5",))).coeffs
+    assert coeffs["coll_off_robot"] == -1.5
+    assert {k: v for k, v in coeffs.items() if k != "coll_off_robot"} == \
+        {k: v for k, v in RewardConfig().coeffs.items() if k != "coll_off_robot"}
+    for bad in (("coll_off=-1",), ("vel",), ("vel=fast",)):
+        with pytest.raises(ValueError, match="reward_coeffs"):
+            TrainConfig(reward_coeffs=bad)

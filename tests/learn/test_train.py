@@ -1,0 +1,67 @@
+"""A real rsl-rl training loop on a tiny env: checkpoints, resume, refusals, reproducibility."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from milo.learn.train import CheckpointError, checkpoint_config, latest_checkpoint, read_checkpoint, train
+
+from .conftest import TINY, tiny
+
+
+def test_run_writes_checkpoints_metrics_figure_and_tensorboard(tiny_run: Path) -> None:
+    assert latest_checkpoint(tiny_run).name == "model_1.pt"
+    assert checkpoint_config(latest_checkpoint(tiny_run)) == TINY
+    rows = [json.loads(line) for line in (tiny_run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["it"] for r in rows] == [0, 1]
+    assert rows[-1]["env_steps"] == 2 * TINY.num_envs * TINY.num_steps_per_env
+    for key in ("update_s", "rollout_s", "sim_s", "reward/vel", "collision/wall_handler", "learning_rate"):
+        assert key in rows[-1]
+    assert (tiny_run / "training.png").stat().st_size > 1000
+    assert list(tiny_run.glob("events.out.tfevents.*"))
+    assert not list(tiny_run.glob("*.tmp"))
+
+
+def test_resume_continues_and_refuses_a_changed_config(tiny_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    with pytest.raises(CheckpointError, match=r"changed config.*num_envs: 2 -> 3"):
+        train(tiny(num_envs=3, max_iterations=3), run, resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="already holds checkpoints"):
+        train(tiny(max_iterations=3), run, progress=False)
+    result = train(tiny(max_iterations=3), run, resume=True, progress=False)
+    assert result.checkpoint.name == "model_2.pt"
+    assert read_checkpoint(result.checkpoint)["iter"] == 2
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["it"] for r in rows] == [0, 1, 2]
+
+
+def test_missing_or_corrupt_checkpoint_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(CheckpointError, match="nothing to resume"):
+        train(TINY, tmp_path / "empty", resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="not found"):
+        read_checkpoint(tmp_path / "model_0.pt")
+    bad = tmp_path / "model_0.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        read_checkpoint(bad)
+
+
+def test_same_seed_same_run(tiny_run: Path, tmp_path: Path) -> None:
+    again = train(TINY, tmp_path / "again", progress=False)
+    a = read_checkpoint(latest_checkpoint(tiny_run))["actor_state_dict"]
+    b = read_checkpoint(again.checkpoint)["actor_state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_time_budget_stops_early_with_a_final_checkpoint(tmp_path: Path) -> None:
+    result = train(tiny(max_iterations=50, checkpoint_interval_iters=100, time_budget_s=1e-3), tmp_path / "b",
+                   progress=False)
+    assert result.iterations == 1
+    assert result.checkpoint.name == "model_0.pt"
+    assert read_checkpoint(result.checkpoint)["iter"] == 0
