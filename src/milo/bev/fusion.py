@@ -13,18 +13,10 @@ import numpy as np
 
 from milo.bev.floor import WALKABLE
 from milo.bev.paint import empty_bev, paint_boxes, paint_discs
-from milo.geometry import GO2, RobotGeometry, world_to_body
+from milo.geometry import GO2, RobotGeometry, body_to_world
 from milo.perception.handle import HandlerEstimate
 from milo.perception.objects import ObjectEstimate, PedestrianEstimate
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, Label, check_viewport
-
-
-def _boxes_to_body(pose: np.ndarray, boxes_odom: np.ndarray) -> np.ndarray:
-    boxes = np.asarray(boxes_odom, dtype=np.float64).reshape(-1, 5)
-    out = boxes.copy()
-    out[:, :2] = world_to_body(pose, boxes[:, :2])
-    out[:, 2] = boxes[:, 2] - pose[2]
-    return out
 
 
 def fuse(
@@ -52,20 +44,19 @@ def fuse(
             raise ValueError(f"floor states have shape {floor_states.shape}, expected {labels.shape}")
         labels[floor_states == WALKABLE] = Label.WALKABLE
     if wall_bands_odom is not None and len(wall_bands_odom):
-        paint_boxes(labels, _boxes_to_body(pose, wall_bands_odom), Label.WALL, viewport_m)
+        paint_boxes(labels, pose, wall_bands_odom, Label.WALL, viewport_m)
     boxes = [(*o.center_xy_m, o.yaw_rad, *o.half_size_m) for o in objects if o.shape == "box"]
     discs = [(*o.center_xy_m, o.radius_m) for o in objects if o.shape == "disc"]
     if boxes:
-        paint_boxes(labels, _boxes_to_body(pose, np.array(boxes)), Label.OBJECT, viewport_m)
+        paint_boxes(labels, pose, np.array(boxes), Label.OBJECT, viewport_m)
     if discs:
-        d = np.array(discs)
-        paint_discs(labels, np.column_stack([world_to_body(pose, d[:, :2]), d[:, 2]]), Label.OBJECT, viewport_m)
+        paint_discs(labels, pose, np.array(discs), Label.OBJECT, viewport_m)
     if pedestrians:
-        p = np.array([(*q.xy_m, q.radius_m) for q in pedestrians])
-        paint_discs(labels, np.column_stack([world_to_body(pose, p[:, :2]), p[:, 2]]), Label.PEDESTRIAN, viewport_m)
+        paint_discs(labels, pose, np.array([(*q.xy_m, q.radius_m) for q in pedestrians]), Label.PEDESTRIAN, viewport_m)
     if handler is not None:
-        paint_discs(labels, np.array([[*handler.xy_body_m, handler.radius_m]]), Label.HANDLER, viewport_m)
-    paint_boxes(labels, np.array([[0.0, 0.0, 0.0, geometry.half_length_m, geometry.half_width_m]]), Label.ROBOT,
+        xy = body_to_world(pose, np.array(handler.xy_body_m))
+        paint_discs(labels, pose, np.array([[xy[0], xy[1], handler.radius_m]]), Label.HANDLER, viewport_m)
+    paint_boxes(labels, pose, np.array([[*pose, geometry.half_length_m, geometry.half_width_m]]), Label.ROBOT,
                 viewport_m)
     return labels
 

@@ -1,0 +1,111 @@
+"""Voxel map: height thresholds above the local ground, free-space forgetting, ageing, the window
+following the robot, and bad scans (empty, NaN, out of order)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from milo.perception.errors import PerceptionInputError, TimestampError
+from milo.perception.types import LidarScan
+from milo.perception.voxel import VoxelMap, VoxelMapConfig
+
+POSE = np.array([0.0, 0.0, 0.0])
+SENSOR = (0.28, 0.0, 0.30)
+
+
+def scan(points, t: float, sensor=SENSOR) -> LidarScan:
+    p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    return LidarScan(points_odom_m=p, point_dt_s=np.zeros(len(p), np.float32), stamp_s=t, sensor_origin_m=sensor)
+
+
+def column(x: float, y: float, z0: float, z1: float, n: int = 30) -> np.ndarray:
+    return np.column_stack([np.full(n, x), np.full(n, y), np.linspace(z0, z1, n)])
+
+
+def ground(z: float = 0.0, half_m: float = 4.0, step: float = 0.1) -> np.ndarray:
+    g = np.arange(-half_m, half_m, step) + 0.5 * step
+    x, y = np.meshgrid(g, g)
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z)])
+
+
+def cells(vm: VoxelMap) -> set[tuple[int, int]]:
+    occ = vm.occupancy()
+    i, j = np.nonzero(occ.occupied)
+    xy = occ.centroid_xy_m[i, j]
+    return {(int(np.floor(x / 0.1)), int(np.floor(y / 0.1))) for x, y in xy}
+
+
+def test_ground_and_canopy_are_removed_obstacles_kept():
+    vm = VoxelMap()
+    pts = np.concatenate([ground(), column(2.05, 0.05, 0.0, 1.0), column(-1.05, 1.05, 2.2, 2.4)])
+    vm.update(scan(pts, 0.0), POSE)
+    assert cells(vm) == {(20, 0)}
+
+
+def test_thresholds_follow_a_raised_ground_tile():
+    vm = VoxelMap()
+    # a 25 cm platform over the ground tiles x in [1, 2), y in [-1, 1): its floor is ground there,
+    # a 40 cm box standing on it is an obstacle
+    g = ground()
+    on = (g[:, 0] > 1.0) & (g[:, 0] < 2.0) & (np.abs(g[:, 1]) < 1.0)
+    g[on, 2] = 0.25
+    pts = np.concatenate([g, column(1.45, 0.05, 0.25, 0.65)])
+    vm.update(scan(pts, 0.0), POSE)
+    assert cells(vm) == {(14, 0)}
+
+
+def test_obstacle_that_leaves_is_carved_by_the_rays_that_now_pass_through():
+    vm = VoxelMap()
+    box = column(2.05, 0.05, 0.0, 1.0)
+    wall_far = np.concatenate([ground(), *[column(5.05, y, 0.0, 2.4, 60) for y in np.arange(-1.0, 1.0, 0.02)]])
+    vm.update(scan(np.concatenate([box, wall_far]), 0.0), POSE)
+    assert (20, 0) in cells(vm)
+    report = vm.update(scan(wall_far, 0.2), POSE)
+    assert (20, 0) not in cells(vm) and report.carved > 0
+    assert (50, 0) in cells(vm)
+
+
+def test_unseen_voxels_age_out():
+    vm = VoxelMap(VoxelMapConfig(max_age_s=1.0))
+    vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 0.0), POSE)
+    vm.update(scan(column(-3.05, 0.05, 0.0, 1.0), 0.8), POSE)
+    assert (20, 0) in cells(vm)
+    vm.update(scan(column(-3.05, 0.05, 0.0, 1.0), 1.5), POSE)
+    assert (20, 0) not in cells(vm) and (-31, 0) in cells(vm)
+
+
+def test_dynamic_voxels_leave_no_trail():
+    vm = VoxelMap()
+    vm.update(scan(column(2.05, 0.05, 0.0, 1.7), 0.0), POSE)
+    assert vm.mark_dynamic(np.array([[2.05, 0.05]]), 0.4) > 0
+    # the person moved 30 cm sideways; the old voxels (hidden from no ray) disappear from the occupancy at once
+    vm.update(scan(column(2.05, 0.35, 0.0, 1.7), 0.2), POSE)
+    assert cells(vm) == {(20, 3)}
+
+
+def test_window_follows_the_robot_and_keeps_what_it_knew():
+    vm = VoxelMap(VoxelMapConfig(window_xy_m=8.0))
+    vm.update(scan(column(1.05, 0.05, 0.0, 1.0), 0.0), POSE)
+    far_pose = np.array([3.0, 0.0, 0.0])
+    vm.update(scan(column(4.05, 0.05, 0.0, 1.0), 0.2, sensor=(3.28, 0.0, 0.3)), far_pose)
+    assert vm.origin_xy_m[0] == pytest.approx(-1.0)
+    assert {(10, 0), (40, 0)} <= cells(vm)
+
+
+def test_bad_scans():
+    vm = VoxelMap()
+    vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 1.0), POSE)
+    empty = vm.update(scan(np.zeros((0, 3)), 1.2), POSE)
+    assert empty.degraded == "empty scan" and (20, 0) in cells(vm)
+    nan = vm.update(scan(np.full((10, 3), np.nan), 1.3), POSE)
+    assert nan.degraded and "non-finite" in nan.degraded
+    partial = vm.update(scan(np.concatenate([column(2.05, 0.05, 0.0, 1.0), np.full((5, 3), np.nan)]), 1.4), POSE)
+    assert partial.degraded is None and partial.points_used == 30
+    with pytest.raises(TimestampError, match="older than the map"):
+        vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 0.5), POSE)
+    with pytest.raises(PerceptionInputError, match=r"\(N, 3\)"):
+        vm.update(LidarScan(points_odom_m=np.zeros((4, 2), np.float32), point_dt_s=np.zeros(4, np.float32),
+                            stamp_s=2.0, sensor_origin_m=SENSOR), POSE)
+    with pytest.raises(PerceptionInputError, match="pose"):
+        vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 2.0), np.array([np.nan, 0.0, 0.0]))
