@@ -95,3 +95,12 @@ def test_tracking_slows_for_tight_arcs(planner: CostmapPlanner) -> None:
 def test_wrong_mask_shape_is_an_error(planner: CostmapPlanner) -> None:
     with pytest.raises(ValueError, match="walkable mask"):
         planner.costs(np.ones((10, 10), bool))
+
+
+def test_facing_a_wall_turns_in_place_to_the_right() -> None:
+    tracker = CostmapTracker(CFG)
+    wall = mask(lambda x, y: x < 0.6) & tracker.planner.visible  # nothing walkable beyond the blind zone
+    command = tracker.step(wall, np.zeros(3), 0.9)
+    assert tracker.last is not None and tracker.last.choice == "turn_in_place"
+    np.testing.assert_allclose(command, [0.0, 0.0, CFG.recover_yaw_radps])
+    assert tracker.goal_world_m is None  # plans afresh on the next frame

@@ -8,9 +8,10 @@ evaluation measures against the policy:
 
 - it sees only a forward field of view with a near blind zone (the ground under and right in
   front of the camera is out of the image), nothing beside or behind the robot;
-- a candidate's cost is how early its sampled points (curve and robot width) leave the walkable area (points in the
-  blind zone are assumed walkable, as the segmentation prompt assumes the robot stands on the
-  path; points outside the field of view count as not walkable, being unseen);
+- a candidate's cost is how early its sampled points (on the curve and at the robot's half width
+  beside it) leave the walkable area; points in the blind zone are assumed walkable, as the
+  segmentation prompt assumes the robot stands on the path; points outside the field of view
+  count as not walkable, being unseen;
 - equal costs go to straight first, then the rightmost candidate (paper, Fig. "Costmap");
 - it knows nothing about the handler.
 """
@@ -30,6 +31,9 @@ CANDIDATES: tuple[str, ...] = ("extreme_left", "left", "straight", "right", "ext
 
 TIE_ORDER: tuple[str, ...] = ("straight", "extreme_right", "right", "left", "extreme_left")
 """Preference among equal costs: straight over lateral, then the rightmost."""
+
+TURN_IN_PLACE = "turn_in_place"
+"""The decision when no candidate stays walkable ``min_free_m`` past the blind zone (e.g. facing a wall)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -59,8 +63,8 @@ class CostmapConfig:
     check_half_width_m: float = 0.26
     """Each sample is also checked this far to either side of the curve: the safety filter's front
     corridor (robot half width 0.155 m + 0.1 m), so that a curve the filter would stop on is not
-    taken as free. The handler's extra width is not
-    checked: the baseline does not know where the handler is."""
+    taken as free. The handler's extra width is not checked: the baseline does not know where
+    the handler is."""
     goal_arc_m: float = 1.5
     """Arc length along the chosen candidate to the intermediate goal point."""
     replan_within_m: float = 1.0
@@ -69,6 +73,12 @@ class CostmapConfig:
     min_speed_frac: float = 0.25
     """Tracking slows down to keep the pursued arc under the yaw limit, to no less than this share
     of the walking speed."""
+    min_free_m: float = 0.5
+    """A candidate is usable only if it stays walkable this far (arc length) past its first visible point."""
+    recover_yaw_radps: float = -0.5
+    """Turn in place at this rate (right, the tie rule's side) while no candidate is usable. The
+    paper names no recovery; without one the baseline stands still in front of a wall that entered
+    its blind zone until the time limit, which measures nothing about the handler."""
     cost_levels: int = 20
     """Costs are quantised to this many levels, so near-equal candidates tie as the paper's do."""
 
@@ -144,15 +154,21 @@ class CostmapPlanner:
         arc = np.concatenate([np.zeros((len(CANDIDATES), 1)),
                               np.cumsum(np.linalg.norm(np.diff(self.curves, axis=1), axis=2), axis=1)], axis=1)
         self._goal_index = np.argmin(np.abs(arc - cfg.goal_arc_m), axis=1)
+        first_seen = np.argmax(seen.any(axis=0), axis=1)
+        reach = arc[np.arange(len(CANDIDATES)), first_seen] + cfg.min_free_m
+        self._usable_from = np.array([np.searchsorted(a, r) for a, r in zip(arc, reach, strict=True)])
 
-    def costs(self, walkable: np.ndarray) -> np.ndarray:
-        """(5,) cost per candidate: 1 - (share of the curve before its first untraversable point)."""
+    def _first_bad(self, walkable: np.ndarray) -> np.ndarray:
+        """(5,) index of each candidate's first untraversable sample (``samples`` if none)."""
         cfg = self.config
         if walkable.shape != (cfg.size_px, cfg.size_px):
             raise ValueError(f"walkable mask must be ({cfg.size_px}, {cfg.size_px}), got {walkable.shape}")
         ok = ((walkable.astype(bool)[self._row, self._col] & self._seen) | self._blind).all(axis=0)
-        first_bad = np.where(ok.all(axis=1), cfg.samples, np.argmin(ok, axis=1))
-        return 1.0 - first_bad / cfg.samples
+        return np.where(ok.all(axis=1), cfg.samples, np.argmin(ok, axis=1))
+
+    def costs(self, walkable: np.ndarray) -> np.ndarray:
+        """(5,) cost per candidate: 1 - (share of the curve before its first untraversable point)."""
+        return 1.0 - self._first_bad(walkable) / self.config.samples
 
     def choose(self, costs: np.ndarray) -> int:
         """Index (into ``CANDIDATES``) of the least-cost candidate, ties broken by ``TIE_ORDER``."""
@@ -163,7 +179,11 @@ class CostmapPlanner:
     def plan(self, walkable: np.ndarray, speed_mps: float) -> CostmapDecision:
         """Choose a candidate on ``walkable`` (BEV frame, bool) and pure-pursue its goal point at a
         walking speed ``speed_mps``."""
-        costs = self.costs(walkable)
+        first_bad = self._first_bad(walkable)
+        costs = 1.0 - first_bad / self.config.samples
+        if (first_bad < self._usable_from).all():
+            return CostmapDecision(choice=TURN_IN_PLACE, costs=costs, goal_body_m=np.zeros(2),
+                                   command=np.array([0.0, 0.0, self.config.recover_yaw_radps]))
         k = self.choose(costs)
         goal = self.curves[k, self._goal_index[k]]
         return CostmapDecision(choice=CANDIDATES[k], costs=costs, goal_body_m=goal,
@@ -205,6 +225,7 @@ class CostmapTracker:
         goal = None if self.goal_world_m is None else world_to_body(pose, self.goal_world_m)
         if goal is None or goal[0] <= 0.0 or float(np.hypot(*goal)) < cfg.replan_within_m:
             self.last = self.planner.plan(walkable, speed_mps)
-            self.goal_world_m = body_to_world(pose, self.last.goal_body_m)
+            turning = self.last.choice == TURN_IN_PLACE
+            self.goal_world_m = None if turning else body_to_world(pose, self.last.goal_body_m)
             return self.last.command
         return self.planner.track(goal, speed_mps)

@@ -1,7 +1,8 @@
-# An indoor corridor with a 1.0 m doorway: robot and handler cannot pass side by side, the handler
-# has to fall in behind the robot and come back out after.
+# An indoor corridor with a 1.0 m doorway: robot and handler cannot pass side by side. The simulated
+# handle holds its angles for the episode, so the robot has to shift sideways to bring the handler
+# through the gap.
 name: narrow_doorway
-description: "1.0 m doorway in a corridor: the handler must fall in behind the robot."
+description: "1.0 m doorway in a corridor: the handler (at a fixed handle offset) only fits if the robot shifts to line the pair up with the gap."
 paths:
   - kind: polyline
     points: [[0, 0], [16, 0]]

@@ -1,7 +1,7 @@
 # A 1.1 m garden path without walls (the narrowest public walkway width the generator uses),
 # curving, with a post at its right edge: there is no room for the handler beside the robot.
 name: narrow_path
-description: "1.1 m curving garden path without walls and a post at its edge: no room beside the robot."
+description: "1.1 m curving garden path without walls and a post at its edge: the handler stays on it only if the robot walks off-centre."
 paths:
   - kind: bezier
     points: [[0, 0], [6, 0], [8, -3], [16, -3]]
