@@ -21,7 +21,7 @@ def test_json_output_schema(tmp_path: Path, capsys: pytest.CaptureFixture) -> No
     r = json.loads(out.read_text())
     assert r["schema"] == "milo.eval/1" and r["controller"] == "costmap" and r["episodes_per_scenario"] == 2
     assert set(r["scenarios"]) == {"s_bridge", "bin_planter"}
-    assert r["scenario_files"]["s_bridge"].endswith("s_bridge.yaml")
+    assert r["scenario_files"]["s_bridge"] == "s_bridge.yaml"  # shipped: by name, portable
     summary = r["scenarios"]["s_bridge"]["summary"]
     for key in ("success_rate", "completion_time_s", "collisions", "collisions_per_km", "min_clearance_m",
                 "time_under_m_s", "off_walkable_m", "mean_speed_mps", "jerk_rms_mps3", "interventions_per_episode"):

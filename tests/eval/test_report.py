@@ -45,3 +45,18 @@ def test_report_writes_without_scenario_files(tmp_path: Path) -> None:
          "scenarios": {"x": {"summary": summarize([e]), "episodes": [e]}}, "overall": summarize([e])}
     md = write_report([r], tmp_path).read_text()
     assert "### x" in md and "costmap @ 0.9 m/s" in md
+
+
+def test_weak_spots_name_robot_contacts_and_side_stepping() -> None:
+    from milo.eval.report import _weak_spots
+
+    def summary(lateral: float, ped: int) -> dict:
+        return {"collisions": {"robot": {"off": 0, "wall": 0, "obst": 0, "ped": ped}},
+                "time_under_m_s": {"0.25": {"robot": 0.0}}, "success_rate": 1.0, "errors": 0,
+                "lateral_near_pedestrian_rms_mps": lateral}
+
+    r = {"controller": "policy", "speed_mps": 1.2, "scenarios": {
+        "corridor_overtaking": {"summary": summary(0.4, 1)}, "corridor_oncoming": {"summary": summary(0.1, 0)}}}
+    lines = _weak_spots([r], ["corridor_overtaking", "corridor_oncoming"])
+    assert lines[0] == "- policy @ 1.2 m/s, corridor_overtaking: robot collisions ped 1"
+    assert "0.40 m/s when overtaken vs 0.10 m/s when met head-on — side-steps" in lines[1]

@@ -50,8 +50,11 @@ def _scenarios(args: argparse.Namespace) -> list[tuple[str, object, str]]:
     out = []
     for p in paths:
         world = load_scenario(p)
-        resolved = Path(p) if Path(p).exists() else SCENARIO_DIR / (p if p.endswith(".yaml") else f"{p}.yaml")
-        out.append((world.name, world, str(resolved.resolve())))
+        name = p if p.endswith(".yaml") else f"{p}.yaml"
+        resolved = (Path(p) if Path(p).exists() else SCENARIO_DIR / name).resolve()
+        # shipped scenarios are recorded by file name, so results stay readable on another checkout
+        shipped = resolved.parent == SCENARIO_DIR.resolve()
+        out.append((world.name, world, resolved.name if shipped else str(resolved)))
     return out
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from milo.eval.metrics import AGENTS, COLLISION_KINDS, FAILING_KINDS
 from milo.world.model import World
 from milo.world.raster import rasterize
-from milo.world.scenario import load_scenario
+from milo.world.scenario import SCENARIO_DIR, load_scenario
 
 PAPER_SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "s_bridge": ("costmap: a handler collision with the course boundary in every run; policy: none", ("off",)),
@@ -193,6 +193,12 @@ def _weak_spots(results: list[dict], names: list[str]) -> list[str]:
                 bits.append(f"{s['errors']} failed episodes")
             if bits:
                 lines.append(f"- {run_label(r)}, {n}: " + "; ".join(bits))
+        over, head_on = (r["scenarios"].get(n, {}).get("summary", {}).get("lateral_near_pedestrian_rms_mps")
+                         for n in ("corridor_overtaking", "corridor_oncoming"))
+        if over is not None and head_on is not None:
+            flag = " — side-steps when overtaken, as in the paper" if over > 1.5 * head_on else ""
+            lines.append(f"- {run_label(r)}: lateral speed with a pedestrian within 1 m {over:.2f} m/s when "
+                         f"overtaken vs {head_on:.2f} m/s when met head-on{flag}")
     return lines
 
 
@@ -234,13 +240,23 @@ def _row(label: str, s: dict) -> str:
             f"{s['errors']} |")
 
 
-def _description(source: str | None) -> str:
+def _scenario_file(source: str | None) -> Path | None:
+    """A result's scenario file: a path, or a file name of the shipped library."""
+    if source is None:
+        return None
+    for p in (Path(source), SCENARIO_DIR / source):
+        if p.is_file():
+            return p
+    return None
+
+
+def _description(source: Path | None) -> str:
     """The scenario file's ``description`` (empty when it has none)."""
     import yaml
 
-    if source is None or not Path(source).is_file():
+    if source is None:
         return ""
-    data = yaml.safe_load(Path(source).read_text())
+    data = yaml.safe_load(source.read_text())
     return str(data.get("description", "")) if isinstance(data, dict) else ""
 
 
@@ -252,8 +268,8 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(dict.fromkeys(n for r in results for n in r["scenarios"]))
-    sources = {n: next((r["scenario_files"][n] for r in results if n in r.get("scenario_files", {})), None)
-               for n in names}
+    sources = {n: _scenario_file(next((r["scenario_files"][n] for r in results if n in r.get("scenario_files", {})),
+                                      None)) for n in names}
     md = [f"# {title}", ""]
     md += ["Runs: " + ", ".join(f"`{run_label(r)}` ({r['episodes_per_scenario']} episodes per scenario, "
                                  f"seed {r['seed']}, commit {r.get('commit')})" for r in results), ""]
