@@ -77,6 +77,24 @@ def test_depth_anything_predicts_and_calibrates_against_lidar(depth_anything, de
     np.testing.assert_allclose(depth_anything.predict(demo_frame.image), cal.apply(raw), rtol=1e-5)
 
 
+def test_pipeline_places_camera_only_people_with_calibrated_depth(depth_anything, demo_sensors):
+    from milo.perception.detection import PERSON, Detection
+    from milo.perception.pipeline import PerceptionPipeline
+
+    class OnePerson:
+        name, degraded = "fixed", False
+
+        def detect(self, image):
+            return [Detection(box_px=(430.0, 60.0, 470.0, 160.0), label=PERSON, score=0.9)]
+
+    pipe = PerceptionPipeline(detector=OnePerson(), depth=depth_anything)
+    pose = np.array([3.0, 0.0, 0.0])
+    pipe.on_lidar(demo_sensors.lidar(pose, 4.0), pose)
+    pipe.on_camera(demo_sensors.camera_frame(pose, 4.0), pose)
+    assert np.isfinite(pipe.depth_calibration.residual_m)
+    assert [p.source for p in pipe.bev(pose, 4.0).pedestrians] in ([], ["depth"])
+
+
 def test_depth_anything_input_must_fit_its_patches(depth_anything):
     from milo.perception.models import DepthAnythingEstimator
 

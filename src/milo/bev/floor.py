@@ -87,16 +87,20 @@ class FloorGrid:
         self._recentre(pose[:2])
         cfg = self.config
         res = cfg.res_m
-        # window of cells around the robot that can be in view
-        span = int(math.ceil((cfg.max_range_m + 0.5) / res))
+        # window of cells that can be in view: the camera's horizontal field of view out to max_range_m
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        cam = camera.extrinsics.position_m
+        eye = np.array([pose[0] + c * cam[0] - s * cam[1], pose[1] + s * cam[0] + c * cam[1]])
+        half_fov = math.atan2(0.5 * camera.intrinsics.width_px, camera.intrinsics.fx_px)
+        bearings = pose[2] + np.linspace(-half_fov, half_fov, 9)
+        corners = np.vstack([eye, eye + cfg.max_range_m * np.column_stack([np.cos(bearings), np.sin(bearings)])])
+        lo = np.floor((corners.min(axis=0) - np.asarray(self.origin_xy_m)) / res).astype(int)
+        hi = np.ceil((corners.max(axis=0) - np.asarray(self.origin_xy_m)) / res).astype(int) + 1
         n = self.state.shape[0]
-        ci = int((pose[1] - self.origin_xy_m[1]) / res)
-        cj = int((pose[0] - self.origin_xy_m[0]) / res)
-        i0, i1 = max(0, ci - span), min(n, ci + span)
-        j0, j1 = max(0, cj - span), min(n, cj + span)
+        j0, i0 = np.maximum(lo, 0)
+        j1, i1 = np.minimum(hi, n)
         if i1 <= i0 or j1 <= j0:
             return 0
-        c, s = math.cos(pose[2]), math.sin(pose[2])
         x0 = self.origin_xy_m[0] + (j0 + 0.5) * res
         y0 = self.origin_xy_m[1] + (i0 + 0.5) * res
         # sub-window pixel (j, i) -> world (x, y) -> body ground point -> image pixel
@@ -106,18 +110,16 @@ class FloorGrid:
         size = (j1 - j0, i1 - i0)
         proj = cv2.warpPerspective(mask, m, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=IGNORE)
-        jj, ii = np.meshgrid(np.arange(size[0]), np.arange(size[1]))
-        wx, wy = x0 + jj * res, y0 + ii * res
+        wx = (x0 + np.arange(size[0]) * res)[None, :]
+        wy = (y0 + np.arange(size[1]) * res)[:, None]
         bx = c * (wx - pose[0]) + s * (wy - pose[1])
         by = -s * (wx - pose[0]) + c * (wy - pose[1])
-        ground = np.stack([bx, by, np.zeros_like(bx)], axis=-1).reshape(-1, 3)
-        depth = camera.depth_body(ground).reshape(bx.shape)
-        cam = camera.extrinsics.position_m
+        axis = camera.extrinsics.rotation_body_from_camera()[:, 2]
+        depth = axis[0] * (bx - cam[0]) + axis[1] * (by - cam[1]) - axis[2] * cam[2]
         dist = np.hypot(bx - cam[0], by - cam[1])
         ok = (proj != IGNORE) & (depth > cfg.min_depth_m) & (dist < cfg.max_range_m)
         if occluders_xy_m is not None and len(occluders_xy_m):
-            ok &= ~self._hidden(occluders_xy_m, np.array([c * cam[0] - s * cam[1], s * cam[0] + c * cam[1]]) + pose[:2],
-                                wx, wy)
+            ok &= ~self._hidden(occluders_xy_m, eye, wx, wy)
         sub = self.state[i0:i1, j0:j1]
         sub[ok] = np.where(proj[ok] > 0, WALKABLE, NOT_WALKABLE)
         return int(ok.sum())
@@ -133,7 +135,7 @@ class FloorGrid:
 
         nearest = np.full(n_bins, np.inf)
         np.minimum.at(nearest, bins(occ[:, 0], occ[:, 1]), np.hypot(occ[:, 0], occ[:, 1]))
-        dx, dy = wx - eye_xy[0], wy - eye_xy[1]
+        dx, dy = np.broadcast_arrays(wx - eye_xy[0], wy - eye_xy[1])
         return np.hypot(dx, dy) > nearest[bins(dx, dy)] + cfg.occlusion_margin_m
 
     def sample(self, pose: np.ndarray, viewport_m: float = DEFAULT_VIEWPORT_M,

@@ -7,6 +7,7 @@ not use its last input makes the BEV ``degraded`` with the reason, never silentl
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -15,8 +16,8 @@ import numpy as np
 
 from milo.bev.floor import IGNORE, FloorConfig, FloorGrid
 from milo.bev.fusion import fuse
-from milo.geometry import GO2, RobotGeometry
-from milo.perception.depth import DepthEstimator, depth_pedestrian
+from milo.geometry import GO2, RobotGeometry, world_to_body
+from milo.perception.depth import DepthCalibration, DepthEstimator, calibrate_depth, depth_pedestrian
 from milo.perception.detection import Detection, Detector, floor_projection_pedestrian, link_detections
 from milo.perception.errors import PerceptionInputError, TimestampError
 from milo.perception.handle import HandleCalibration, HandlerEstimate, estimate_handler
@@ -89,6 +90,8 @@ class PerceptionPipeline:
         self._segmentation: SegmentationResult | None = None
         self._handler: HandlerEstimate | None = None
         self._handle_error: str | None = None
+        self.depth_calibration = DepthCalibration()
+        """Latest LiDAR fit of the depth network's scale and offset."""
 
     def _time(self, stage: str, t0: float) -> None:
         self.timings_s.setdefault(stage, []).append(time.perf_counter() - t0)
@@ -163,7 +166,7 @@ class PerceptionPipeline:
         people = [d for d in unlinked if d.label == "person"]
         if people and self.depth is not None:
             t0 = time.perf_counter()
-            depth_map = self.depth.predict(image)
+            depth_map = self._calibrated_depth(image, frame, pose)
             for d in people:
                 p = depth_pedestrian(frame.camera, depth_map, d, pose, radius)
                 if p is not None:
@@ -180,9 +183,23 @@ class PerceptionPipeline:
         self._camera_stamp = frame.stamp_s
         return seg
 
+    def _calibrated_depth(self, image: np.ndarray, frame: CameraFrame, pose: np.ndarray) -> np.ndarray:
+        """The depth network's map, refitted (scale, offset) to the latest sweep's points in view; the
+        previous fit is kept when too few points are in view."""
+        depth = self.depth.predict(image)
+        pts = self.voxels.last_points()
+        if len(pts):
+            body = np.column_stack([world_to_body(pose, pts[:, :2]), pts[:, 2]])
+            with contextlib.suppress(PerceptionInputError):  # too few points in view: keep the last fit
+                self.depth_calibration = calibrate_depth(depth, frame.camera, body)
+        return self.depth_calibration.apply(depth)
+
     def on_handle(self, reading: HandleReading) -> HandlerEstimate | None:
         """Update the handler from the encoders; an out-of-range reading drops the handler (and says why
         in the next BEV) instead of drawing it in a wrong place."""
+        if self._handler is not None and reading.stamp_s < self._handler.stamp_s:
+            raise TimestampError(
+                f"handle reading at t={reading.stamp_s:.3f} s is older than the last (t={self._handler.stamp_s:.3f} s)")
         try:
             self._handler = estimate_handler(reading, self.config.handle, self.geometry)
             self._handle_error = None

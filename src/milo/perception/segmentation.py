@@ -92,16 +92,18 @@ class ColourSeedSegmenter:
         h, w = image.shape[:2]
         pts = prompt_points(w, h) if self.points is None else np.asarray(self.points, dtype=int)
         k = cfg.blur_px | 1
-        lab = cv2.cvtColor(cv2.GaussianBlur(image, (k, k), 0), cv2.COLOR_RGB2LAB).astype(np.float32)
-        near = np.zeros((h, w), dtype=bool)
+        lab = cv2.cvtColor(cv2.GaussianBlur(image, (k, k), 0), cv2.COLOR_RGB2LAB)
+        near = np.zeros((h, w), dtype=np.uint8)
         half = cfg.patch_px // 2
         for u, v in pts:
-            patch = lab[max(0, v - half):v + half + 1, max(0, u - half):u + half + 1].reshape(-1, 3)
+            patch = lab[max(0, v - half):v + half + 1, max(0, u - half):u + half + 1].reshape(-1, 3).astype(np.float32)
             mean, std = patch.mean(axis=0), patch.std(axis=0)
             tol = np.maximum(cfg.tolerance * std, cfg.min_tolerance_lab)
-            near |= (np.abs(lab - mean) <= tol).all(axis=2)
+            lo = np.clip(np.ceil(mean - tol), 0, 255).astype(np.uint8)
+            hi = np.clip(np.floor(mean + tol), 0, 255).astype(np.uint8)
+            near |= cv2.inRange(lab, lo, hi)
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.close_px, cfg.close_px))
-        near_u8 = cv2.morphologyEx(near.astype(np.uint8), cv2.MORPH_CLOSE, kernel)
+        near_u8 = cv2.morphologyEx((near > 0).astype(np.uint8), cv2.MORPH_CLOSE, kernel)
         _, comp = cv2.connectedComponents(near_u8, connectivity=4)
         seeds = {int(comp[v, u]) for u, v in pts if near_u8[v, u]}
         seeds.discard(0)
