@@ -42,7 +42,8 @@ def test_known_clearance_and_time_under_comfort_lines() -> None:
         trace.clearance_m[i][0, 1] = 0.1 + 0.01 * i
     for i in (5, 6):  # two more under 0.5 m to a pedestrian
         trace.clearance_m[i][0, 2] = 0.4
-    trace.clearance_m[7][1, 0] = 0.3  # handler near a wall once
+    trace.clearance_m[7][1, 0] = 0.3  # handler near a wall once: not a comfort-line obstacle
+    trace.clearance_m[8][1, 1] = 0.45  # handler near an obstacle once
     trace.command[4] = np.array([1.0, 0.3, 0.0])  # a side-step on the way to sample 5, near the pedestrian
     m = episode_metrics(trace)
     assert m["lateral_near_pedestrian_rms_mps"] == pytest.approx(np.sqrt(0.3**2 / 2))

@@ -22,7 +22,10 @@ COLLISION_KINDS: tuple[str, ...] = ("off", "wall", "obst", "ped")
 FAILING_KINDS: tuple[str, ...] = ("wall", "obst", "ped")
 """Collisions that make an episode fail; leaving the walkable area is measured, not failed."""
 COMFORT_LINES_M: tuple[float, ...] = (0.25, 0.5)
-"""The paper's comfort lines: under 0.25 m is dangerously close."""
+"""The paper's comfort lines, drawn around obstacles: under 0.25 m is dangerously close."""
+COMFORT_KINDS: tuple[str, ...] = ("obstacle", "pedestrian")
+"""What the comfort lines surround. Walls are left out: walking 0.4 m from a corridor wall is
+normal; wall clearance and wall contacts are reported on their own."""
 PEDESTRIAN_NEAR_M = 1.0
 """Lateral motion while a pedestrian is this close to the robot is the paper's side-stepping
 (it lasted until an overtaking pedestrian was at least a metre past)."""
@@ -102,7 +105,8 @@ def episode_metrics(trace: EpisodeTrace) -> dict:
     collisions_per_km = {a: {k: (_finite(v / per_km) if per_km > 0 else None) for k, v in d.items()}
                          for a, d in collisions.items()}
     after = clear[1:]  # one sample per step interval
-    nearest = after.min(axis=2) if steps else np.zeros((0, 2))
+    nearest = after[:, :, [CLEARANCE_KINDS.index(k) for k in COMFORT_KINDS]].min(axis=2) if steps \
+        else np.zeros((0, 2))
     under = {f"{line:g}": {a: float((nearest[:, i] < line).sum() * dt) for i, a in enumerate(AGENTS)}
              for line in COMFORT_LINES_M}
     min_clear = {a: {k: _finite(float(clear[:, i, j].min())) for j, k in enumerate(CLEARANCE_KINDS)}

@@ -213,8 +213,9 @@ Success: goal reached within the time limit with no wall, obstacle or pedestrian
 or handler (leaving the walkable area is counted and measured, not failed). Collisions are events:
 a contact lasting several steps is one. Clearances are measured on the world's geometry (wall
 distance transform, analytic boxes, cylinders and pedestrian circles) from the robot's footprint
-and the handler's circle; "min clear." is the minimum over all episodes, the time under the
-paper's comfort lines is a mean per episode. Off walkable: distance walked with the centre off the
+and the handler's circle; "min clear." is the minimum over all episodes (walls included), the
+time under the paper's comfort lines (0.25 m, 0.5 m around obstacles and pedestrians) is a mean
+per episode. Off walkable: distance walked with the centre off the
 true walkable ground. Jerk: RMS of the executed translational command's jerk. Lateral near ped.:
 RMS lateral speed while a pedestrian is within 1 m of the robot (the paper's side-stepping).
 Filter steps: steps per episode in which the safety filter changed the command. Scripted and
