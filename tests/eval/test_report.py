@@ -60,3 +60,16 @@ def test_weak_spots_name_robot_contacts_and_side_stepping() -> None:
     lines = _weak_spots([r], ["corridor_overtaking", "corridor_oncoming"])
     assert lines[0] == "- policy @ 1.2 m/s, corridor_overtaking: robot collisions ped 1"
     assert "0.40 m/s when overtaken vs 0.10 m/s when met head-on — side-steps" in lines[1]
+
+
+def test_episode_gif(tmp_path: Path) -> None:
+    import imageio.v3 as iio
+
+    from milo.eval.animate import episode_gif
+    from milo.world.scenario import load_scenario
+
+    episode = {"trajectory": {"dt_s": 0.25, "robot": [[0.8, 0.0, 0.0], [1.0, 0.0, 0.0], [1.2, 0.0, 0.0]],
+                              "handler": [[0.0, -0.4], [0.2, -0.4], [0.4, -0.4]], "collisions": []}}
+    runs = [("costmap", (0.0, 0.7, 0.8), episode), ("policy", (0.9, 0.1, 0.4), episode)]
+    frames = iio.imread(episode_gif(load_scenario("s_bridge"), runs, tmp_path / "a.gif", every=1))
+    assert frames.shape[0] == 3 and frames.shape[2] > 2 * frames.shape[1]  # two panels side by side

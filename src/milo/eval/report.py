@@ -25,6 +25,9 @@ PAPER_SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
 """Scenarios of the paper's measured experiments: what it found, and the handler collision kinds
 that finding is about (the bridge's boundary is leaving the walkable area)."""
 
+ANIMATED: tuple[str, ...] = ("s_bridge", "bin_planter", "corridor_overtaking")
+"""Scenarios that also get a GIF of their first episode per run (the paper's three experiments)."""
+
 RUN_COLOURS: dict[str, str] = {"costmap": "#00bcd4", "policy": "#e91e63"}
 """Costmap cyan, policy pink, as in the paper's figures (shaded by speed)."""
 
@@ -318,6 +321,12 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
             md += ["", f"![{n} trajectories]({picture.name})", "",
                    "Robot solid, handler dashed, one line per episode; X: wall, obstacle or pedestrian contact; "
                    "orange dots: partly off the walkable area; yellow: pedestrian paths; dotted circle: goal."]
+            firsts = [(label, colour, next((e for e in eps if e.get("trajectory")), {})) for label, colour, eps in runs]
+            if n in ANIMATED and any(e for _, _, e in firsts):
+                from milo.eval.animate import episode_gif
+
+                gif = episode_gif(load_scenario(sources[n]), firsts, out / f"anim_{n}.gif")
+                md += ["", f"![{n}, first episode of each run]({gif.name})"]
         md.append("")
     path = out / "REPORT.md"
     path.write_text("\n".join(md) + "\n")
