@@ -214,22 +214,24 @@ TABLE_HEADER = (
 METRICS_NOTE = """\
 Success: goal reached within the time limit with no wall, obstacle or pedestrian contact of robot
 or handler (leaving the walkable area is counted and measured, not failed). Collisions are events:
-a contact lasting several steps is one. Clearances are measured on the world's geometry (wall
-distance transform, analytic boxes, cylinders and pedestrian circles) from the robot's footprint
-and the handler's circle; "min clear." is the minimum over all episodes (walls included), the
-time under the paper's comfort lines (0.25 m, 0.5 m around obstacles and pedestrians) is a mean
-per episode. Off walkable: distance walked with the centre off the
-true walkable ground. Jerk: RMS of the executed translational command's jerk. Lateral near ped.:
-RMS lateral speed while a pedestrian is within 1 m of the robot (the paper's side-stepping).
-Filter steps: steps per episode in which the safety filter changed the command. Scripted and
-recorded pedestrians do not yield, so pedestrian contacts include people walking into a robot that
-has stopped. Handler collision kinds: off = the handler's circle partly off the walkable area. Both controllers
-run behind the same safety filter on synthetic LiDAR points (walls, obstacle outlines, pedestrians
-within 3 m) and the same actuator (forward 0-1.8 m/s, so the filter can stop the robot). The costmap
-reads the true walkable ground inside its camera's field of view; the policy reads the simulator's
-BEV (with its segmentation gaps), as in training. Each scenario's episodes vary the start pose
-(±0.15 m, ±0.1 rad), the handle angles and the pedestrians' timing (±1 s) by seed; every run uses
-the same seeds."""
+a contact lasting several steps is one; handler "off" = the handler's circle partly off the
+walkable area. Clearances are measured on the world's geometry (wall distance transform, analytic
+boxes, cylinders and pedestrian circles) from the robot's footprint and the handler's circle;
+"min clear." is the minimum over all episodes (walls included), the time under the paper's comfort
+lines (0.25 m, 0.5 m around obstacles and pedestrians) is a mean per episode. Off walkable:
+distance walked with the centre off the true walkable ground. Jerk: RMS of the executed
+translational command's jerk. Lateral near ped.: RMS lateral speed while a pedestrian is within
+1 m of the robot (the paper's side-stepping). Filter steps: steps per episode in which the safety
+filter changed the command. Scripted and recorded pedestrians do not yield, so pedestrian contacts
+include people walking into a robot that has stopped.
+
+Both controllers run behind the same safety filter (its yaw look-ahead over the sim's 0.25 s step)
+on synthetic LiDAR points (walls, obstacle outlines, pedestrians within 3 m) and the same actuator
+(forward 0-1.8 m/s, so the filter can stop the robot). The costmap reads the true walkable ground
+inside its camera's field of view; the policy reads the simulator's BEV (with its segmentation
+gaps), as in training. Each scenario's episodes vary the start pose (±0.15 m, ±0.1 rad), the handle
+angles and the pedestrians' timing (±1 s) by seed; every run uses the same seeds. The simulated
+handle holds its angles for a whole episode: the handler cannot fall in behind the robot."""
 
 
 def _row(label: str, s: dict) -> str:

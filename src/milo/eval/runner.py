@@ -60,7 +60,9 @@ class EvalConfig:
     keep_trajectories: bool = True
     """Store robot and handler trajectories in each episode record (for the report's pictures)."""
     actuator: VelocityLimits = EVAL_ACTUATOR
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    safety: SafetyConfig = field(default_factory=lambda: SafetyConfig(control_period_s=RATES.policy_period_s))
+    """The onboard filter's defaults, except that its yaw look-ahead covers the simulator's step:
+    the sim holds each command for one policy period (0.25 s), not one 10 Hz control period."""
     lidar: LidarConfig = field(default_factory=LidarConfig)
 
 
