@@ -68,11 +68,19 @@ def test_obstacle_that_leaves_is_carved_by_the_rays_that_now_pass_through():
 
 def test_unseen_voxels_age_out():
     vm = VoxelMap(VoxelMapConfig(max_age_s=1.0))
-    vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 0.0), POSE)
+    # 4 m away: beyond the range where a missing return proves free space
+    vm.update(scan(column(4.35, 0.05, 0.0, 1.0), 0.0), POSE)
     vm.update(scan(column(-3.05, 0.05, 0.0, 1.0), 0.8), POSE)
-    assert (20, 0) in cells(vm)
+    assert (43, 0) in cells(vm)
     vm.update(scan(column(-3.05, 0.05, 0.0, 1.0), 1.5), POSE)
-    assert (20, 0) not in cells(vm) and (-31, 0) in cells(vm)
+    assert (43, 0) not in cells(vm) and (-31, 0) in cells(vm)
+
+
+def test_no_return_close_by_is_free_space():
+    vm = VoxelMap()
+    vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 0.0), POSE)
+    vm.update(scan(column(-2.05, 0.05, 0.0, 1.0), 0.2), POSE)
+    assert cells(vm) == {(-21, 0)}
 
 
 def test_dynamic_voxels_leave_no_trail():
@@ -86,11 +94,11 @@ def test_dynamic_voxels_leave_no_trail():
 
 def test_window_follows_the_robot_and_keeps_what_it_knew():
     vm = VoxelMap(VoxelMapConfig(window_xy_m=8.0))
-    vm.update(scan(column(1.05, 0.05, 0.0, 1.0), 0.0), POSE)
+    vm.update(scan(column(-0.05, 0.05, 0.0, 1.0), 0.0), POSE)
     far_pose = np.array([3.0, 0.0, 0.0])
     vm.update(scan(column(4.05, 0.05, 0.0, 1.0), 0.2, sensor=(3.28, 0.0, 0.3)), far_pose)
     assert vm.origin_xy_m[0] == pytest.approx(-1.0)
-    assert {(10, 0), (40, 0)} <= cells(vm)
+    assert {(-1, 0), (40, 0)} <= cells(vm)
 
 
 def test_bad_scans():

@@ -182,6 +182,7 @@ def summarise(steps: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
         vals = [s[name] for s in rows if s[name] is not None]
         out[f"iou_{name}_mean"] = statistics.fmean(vals) if vals else None
         out[f"iou_{name}_min"] = min(vals) if vals else None
+        out[f"iou_{name}_frames"] = len(vals)
     errs = [e for s in rows for e in s["pedestrian_errors_m"]]
     out["pedestrian_error_m_mean"] = statistics.fmean(errs) if errs else None
     out["pedestrian_error_m_max"] = max(errs) if errs else None

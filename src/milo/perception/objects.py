@@ -44,8 +44,16 @@ class ClusterConfig:
     track_gate_m: float = 0.6
     """A cluster this close to a pedestrian of the previous sweep stays a pedestrian, however little of
     it the LiDAR sees (near the robot the rings no longer reach a person's head)."""
-    track_min_height_m: float = 0.5
+    track_min_height_m: float = 0.3
     """...as long as it is at least this tall."""
+    pedestrian_max_height_m: float = 1.85
+    """Clusters reaching higher (walls reach the map's upper threshold) are never split into people."""
+    person_split_m: float = 0.6
+    """Fresh groups that may hold several people are split into pieces about this long..."""
+    group_min_thickness_m: float = 0.15
+    """...when they are at least this thick (a wall seen now is a thin line)."""
+    trail_max_fresh_share: float = 0.3
+    """A long cluster with people in it whose other cells are mostly unseen now is their trail."""
     min_point_height_m: float = 0.15
     """Sweep points lower than this (odom z) are ground and left out of pedestrian fits."""
     fresh_s: float = 0.05
@@ -86,6 +94,10 @@ class PedestrianEstimate:
     """Radius painted in the BEV."""
     source: str
     """How the position was measured: 'lidar', 'floor-projection' or 'depth'."""
+    velocity_mps: tuple[float, float] = (0.0, 0.0)
+    """Ground velocity (odom) from tracking; zero until the person has been seen twice."""
+    stamp_s: float = 0.0
+    """Time the position refers to."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -98,6 +110,8 @@ class LidarObjects:
     """Obstacles other than walls and pedestrians."""
     pedestrians: list[PedestrianEstimate]
     """Pedestrians seen by the latest sweep."""
+    trail_cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    """(M, 2) occupancy cells (i, j) of what pedestrians left behind: for the map to forget."""
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -159,28 +173,39 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     each cell's surface centroid away from the robot, along the local wall direction."""
     if len(cells) == 0:
         return np.zeros((0, 5))
+    # local lines through the wall cells' centroids, weighted by their hits (a cell holding a few noisy
+    # points in front of the wall barely moves the line), fitted over 5 x 5 cells
     wall = np.zeros(occ.occupied.shape, dtype=np.float32)
-    wall[cells[:, 0], cells[:, 1]] = 1.0
-    x = np.where(wall > 0, occ.centroid_xy_m[..., 0], 0.0).astype(np.float32)
-    y = np.where(wall > 0, occ.centroid_xy_m[..., 1], 0.0).astype(np.float32)
+    wall[cells[:, 0], cells[:, 1]] = occ.hits[cells[:, 0], cells[:, 1]]
+    x = np.where(wall > 0, occ.centroid_xy_m[..., 0], 0.0).astype(np.float64)
+    y = np.where(wall > 0, occ.centroid_xy_m[..., 1], 0.0).astype(np.float64)
+    x0, y0 = float(x[wall > 0].mean()), float(y[wall > 0].mean())
+    x = np.where(wall > 0, x - x0, 0.0).astype(np.float32)
+    y = np.where(wall > 0, y - y0, 0.0).astype(np.float32)
 
     def box(a: np.ndarray) -> np.ndarray:
         return cv2.boxFilter(a, -1, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)
 
-    n, sx, sy = box(wall), box(x), box(y)
-    sxx, sxy, syy = box(x * x), box(x * y), box(y * y)
+    count = box((wall > 0).astype(np.float32))
+    n, sx, sy = box(wall), box(wall * x), box(wall * y)
+    sxx, sxy, syy = box(wall * x * x), box(wall * x * y), box(wall * y * y)
     i, j = cells[:, 0], cells[:, 1]
-    nn = np.maximum(n[i, j], 1.0)
+    nn = np.maximum(n[i, j], 1e-6)
     mx, my = sx[i, j] / nn, sy[i, j] / nn
     cxx = sxx[i, j] / nn - mx * mx
     cxy = sxy[i, j] / nn - mx * my
     cyy = syy[i, j] / nn - my * my
     tangent_yaw = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
-    cen = occ.centroid_xy_m[i, j].astype(np.float64)
     normal = np.stack([-np.sin(tangent_yaw), np.cos(tangent_yaw)], axis=1)
+    # each cell's centroid moved onto its local line
+    cen = occ.centroid_xy_m[i, j].astype(np.float64)
+    mean = np.column_stack([mx + x0, my + y0])
+    cen = cen - ((cen - mean) * normal).sum(axis=1, keepdims=True) * normal
     away = cen - robot_xy
-    lone = n[i, j] < 2.5
+    lone = count[i, j] < 2.5
     if lone.any():
+        cen[lone] = occ.centroid_xy_m[i[lone], j[lone]]
+        away[lone] = cen[lone] - robot_xy
         d = away[lone] / np.maximum(np.linalg.norm(away[lone], axis=1, keepdims=True), 1e-9)
         normal[lone] = d
         tangent_yaw[lone] = np.arctan2(d[:, 0], -d[:, 1])
@@ -210,12 +235,32 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
     pts = pts[pts[:, 2] > cfg.min_point_height_m]
     pi = np.floor((pts[:, 0] - ox) / res).astype(np.int64)
     pj = np.floor((pts[:, 1] - oy) / res).astype(np.int64)
-    inside = (pi >= 0) & (pi < grid.shape[0]) & (pj >= 0) & (pj < grid.shape[1])
-    point_comp = np.zeros(len(pts), dtype=np.int64)
-    point_comp[inside] = comp[pi[inside], pj[inside]]
+    point_cell = np.where((pi >= 0) & (pi < grid.shape[0]) & (pj >= 0) & (pj < grid.shape[1]),
+                          pi * grid.shape[1] + pj, -1)
     wall_cells: list[np.ndarray] = []
     objects: list[ObjectEstimate] = []
     pedestrians: list[PedestrianEstimate] = []
+    dynamic: list[np.ndarray] = []
+
+    def stats(ij: np.ndarray) -> tuple[np.ndarray, float, bool, float]:
+        xy = occ.centroid_xy_m[ij[:, 0], ij[:, 1]].astype(np.float64)
+        top = float(occ.top_m[ij[:, 0], ij[:, 1]].max())
+        fresh = float(occ.last_seen_s[ij[:, 0], ij[:, 1]].max()) >= occ.stamp_s - cfg.fresh_s
+        extent = max(cv2.minAreaRect(xy.astype(np.float32))[1]) + res if len(xy) > 1 else res
+        return xy, top, fresh, extent
+
+    def person(ij: np.ndarray) -> PedestrianEstimate | None:
+        xy, top, fresh, extent = stats(ij)
+        centre = xy.mean(axis=0)
+        near = len(tracked) > 0 and float(np.min(np.linalg.norm(tracked - centre, axis=1))) <= cfg.track_gate_m
+        tall = top >= cfg.pedestrian_min_height_m or (near and top >= cfg.track_min_height_m)
+        if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m):
+            return None
+        own = pts[np.isin(point_cell, ij[:, 0] * grid.shape[1] + ij[:, 1])]
+        body = own[:, :2] if len(own) else xy
+        return PedestrianEstimate(xy_m=fit_pedestrian(body, sensor_xy_m, cfg), radius_m=cfg.pedestrian_radius_m,
+                                  source="lidar")
+
     order = np.argsort(comp.ravel(), kind="stable")
     flat = comp.ravel()[order]
     starts = np.searchsorted(flat, np.arange(1, n + 1))
@@ -224,27 +269,82 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         if len(idx) == 0:
             continue
         ij = np.stack(np.unravel_index(idx, grid.shape), axis=1)
-        xy = occ.centroid_xy_m[ij[:, 0], ij[:, 1]].astype(np.float64)
-        top = float(occ.top_m[ij[:, 0], ij[:, 1]].max())
-        fresh = float(occ.last_seen_s[ij[:, 0], ij[:, 1]].max()) >= occ.stamp_s - cfg.fresh_s
-        extent = max(cv2.minAreaRect(xy.astype(np.float32))[1]) + res if len(xy) > 1 else res
+        xy, top, fresh, extent = stats(ij)
         if extent > cfg.wall_min_extent_m:
-            wall_cells.append(ij)
+            people, rest = _people_in_long_cluster(ij, occ, top, cfg, person) if fresh else ([], ij)
+            if people:
+                pedestrians.extend(people)
+                # what is left but no longer seen is the trail the people left before they were tracked
+                seen = occ.last_seen_s[rest[:, 0], rest[:, 1]] >= occ.stamp_s - cfg.fresh_s
+                if seen.sum() < cfg.trail_max_fresh_share * len(ij):
+                    dynamic.append(rest[~seen])
+                    rest = rest[seen]
+            if len(rest):
+                wall_cells.append(rest)
             continue
-        near_track = len(tracked) > 0 and float(np.min(np.linalg.norm(tracked - xy.mean(axis=0), axis=1))) \
-            <= cfg.track_gate_m
-        tall = top >= cfg.pedestrian_min_height_m or (near_track and fresh and top >= cfg.track_min_height_m)
-        if tall and extent <= cfg.pedestrian_max_extent_m:
-            if fresh:
-                own = pts[point_comp == k]
-                body = own[:, :2] if len(own) else xy
-                pedestrians.append(PedestrianEstimate(xy_m=fit_pedestrian(body, sensor_xy_m, cfg),
-                                                      radius_m=cfg.pedestrian_radius_m, source="lidar"))
-        else:
+        p = person(ij)
+        if p is not None:
+            pedestrians.append(p)
+        elif not (top >= cfg.pedestrian_min_height_m and extent <= cfg.pedestrian_max_extent_m and not fresh):
             est = fit_footprint(xy, robot_xy, cfg)
             objects.append(ObjectEstimate(shape=est.shape, center_xy_m=est.center_xy_m, yaw_rad=est.yaw_rad,
                                           half_size_m=est.half_size_m, radius_m=est.radius_m, points_xy_m=xy,
                                           top_m=top))
     cells = np.concatenate(wall_cells) if wall_cells else np.zeros((0, 2), dtype=np.int64)
+    trail = np.concatenate(dynamic) if dynamic else np.zeros((0, 2), dtype=np.int64)
     return LidarObjects(wall_bands=wall_bands(occ, cells, robot_xy, cfg.wall_thickness_m), objects=objects,
-                        pedestrians=pedestrians)
+                        pedestrians=pedestrians, trail_cells=trail)
+
+
+def _people_in_long_cluster(ij: np.ndarray, occ: Occupancy, top: float, config: ClusterConfig,
+                            person) -> tuple[list[PedestrianEstimate], np.ndarray]:
+    """People inside a long cluster that is not a tall wall: the freshly seen parts of it that are person
+    sized (a person still attached to the trail it left before it was tracked), and thick fresh parts
+    split into person-sized pieces (people walking side by side). Returns the people and the cells
+    left over."""
+    if top >= config.pedestrian_max_height_m:
+        return [], ij
+    seen = occ.last_seen_s[ij[:, 0], ij[:, 1]] >= occ.stamp_s - config.fresh_s
+    if not seen.any():
+        return [], ij
+    fresh_idx = np.flatnonzero(seen)
+    mask = np.zeros(occ.occupied.shape, dtype=np.uint8)
+    mask[ij[seen, 0], ij[seen, 1]] = 1
+    _, comp = cv2.connectedComponents(mask, connectivity=8)
+    part_of = comp[ij[seen, 0], ij[seen, 1]]
+    people, used = [], np.zeros(len(ij), dtype=bool)
+    for c in np.unique(part_of):
+        members = fresh_idx[part_of == c]
+        xy = occ.centroid_xy_m[ij[members, 0], ij[members, 1]].astype(np.float64)
+        (_, _), (w, h), _ = cv2.minAreaRect(xy.astype(np.float32))
+        long_m, thick_m = max(w, h) + occ.res_m, min(w, h)
+        if long_m <= config.pedestrian_max_extent_m:
+            pieces = [members]
+        elif thick_m >= config.group_min_thickness_m:
+            k = min(8, math.ceil(long_m / config.person_split_m))
+            labels = _kmeans(xy, k)
+            pieces = [members[labels == q] for q in range(k) if (labels == q).any()]
+        else:
+            continue
+        for piece in pieces:
+            p = person(ij[piece])
+            if p is not None:
+                people.append(p)
+                used[piece] = True
+    return people, ij[~used]
+
+
+def _kmeans(xy: np.ndarray, k: int, iterations: int = 10) -> np.ndarray:
+    """Labels of a plain k-means of points (N, 2), started from points spread along the main axis."""
+    if k == 1:
+        return np.zeros(len(xy), dtype=np.int64)
+    centred = xy - xy.mean(axis=0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    order = np.argsort(centred @ axis)
+    centres = xy[order[np.linspace(0, len(xy) - 1, k).round().astype(int)]]
+    for _ in range(iterations):
+        labels = ((xy[:, None, :] - centres[None]) ** 2).sum(axis=2).argmin(axis=1)
+        for c in range(k):
+            if (labels == c).any():
+                centres[c] = xy[labels == c].mean(axis=0)
+    return labels

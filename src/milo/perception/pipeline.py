@@ -50,6 +50,12 @@ class PipelineConfig:
     """The handler is stale beyond this (4.5 periods at 18 Hz)."""
     pedestrian_merge_m: float = 0.7
     """A camera-only pedestrian closer than this to a LiDAR one is the same person."""
+    track_gate_m: float = 0.8
+    """A LiDAR pedestrian this close to where a track was predicted continues that track."""
+    track_velocity_gain: float = 0.6
+    """Weight of the newest velocity measurement in a track's velocity (exponential smoothing)."""
+    max_speed_mps: float = 3.0
+    """Velocities above this (a bad association) are not believed."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,12 +129,35 @@ class PerceptionPipeline:
         occ = self.voxels.occupancy()
         self._occupancy = occ
         sensor = np.asarray(scan.sensor_origin_m[:2])
-        tracked = np.array([p.xy_m for p in self._lidar.pedestrians]) if self._lidar is not None else None
-        self._lidar = sort_occupancy(occ, pose, self.voxels.last_points(), sensor, self.config.clusters, tracked)
+        previous = self._lidar.pedestrians if self._lidar is not None else []
+        predicted = np.array([_predict(p, scan.stamp_s) for p in previous]).reshape(-1, 2)
+        lidar = sort_occupancy(occ, pose, self.voxels.last_points(), sensor, self.config.clusters, predicted)
+        peds = [self._track(p, previous, predicted, scan.stamp_s) for p in lidar.pedestrians]
+        self._lidar = LidarObjects(wall_bands=lidar.wall_bands, objects=lidar.objects, pedestrians=peds,
+                                   trail_cells=lidar.trail_cells)
         self.voxels.mark_dynamic(np.array([p.xy_m for p in self._lidar.pedestrians]).reshape(-1, 2),
                                  self.config.clusters.pedestrian_radius_m + 0.15)
+        self.voxels.mark_dynamic_cells(self._lidar.trail_cells)
         self._time("lidar_objects", t0)
         return report
+
+    def _track(self, p: PedestrianEstimate, previous: list[PedestrianEstimate], predicted: np.ndarray,
+               stamp_s: float) -> PedestrianEstimate:
+        """``p`` with the velocity of the track it continues (nearest prediction within the gate)."""
+        cfg = self.config
+        v = np.zeros(2)
+        if len(predicted):
+            d = np.linalg.norm(predicted - np.asarray(p.xy_m), axis=1)
+            k = int(np.argmin(d))
+            dt = stamp_s - previous[k].stamp_s
+            if d[k] <= cfg.track_gate_m and dt > 1e-6:
+                measured = (np.asarray(p.xy_m) - np.asarray(previous[k].xy_m)) / dt
+                v = cfg.track_velocity_gain * measured + (1 - cfg.track_velocity_gain) * np.asarray(
+                    previous[k].velocity_mps)
+                if np.linalg.norm(v) > cfg.max_speed_mps:
+                    v = np.zeros(2)
+        return PedestrianEstimate(xy_m=p.xy_m, radius_m=p.radius_m, source=p.source,
+                                  velocity_mps=(float(v[0]), float(v[1])), stamp_s=stamp_s)
 
     def on_camera(self, frame: CameraFrame, pose: np.ndarray) -> SegmentationResult:
         """Segment the walkable ground, detect, and project both onto the floor."""
@@ -159,7 +188,8 @@ class PerceptionPipeline:
             t0 = time.perf_counter()
             objects, lidar_peds, unlinked = link_detections(frame.camera, pose, dets, self._lidar.objects,
                                                             self._lidar.pedestrians, radius)
-            self._lidar = LidarObjects(wall_bands=self._lidar.wall_bands, objects=objects, pedestrians=lidar_peds)
+            self._lidar = LidarObjects(wall_bands=self._lidar.wall_bands, objects=objects, pedestrians=lidar_peds,
+                                       trail_cells=self._lidar.trail_cells)
             self._time("linking", t0)
         else:
             unlinked = dets
@@ -231,7 +261,9 @@ class PerceptionPipeline:
         if self.detector is None or self.detector.degraded:
             reasons.append("detection: weight-free (LiDAR clusters" + (" + HOG)" if self.detector else ")"))
         lidar = self._lidar if lidar_ok else None
-        peds = list(lidar.pedestrians) if lidar is not None else []
+        peds = [PedestrianEstimate(xy_m=tuple(_predict(p, t_s)), radius_m=p.radius_m, source=p.source,
+                                   velocity_mps=p.velocity_mps, stamp_s=t_s)
+                for p in lidar.pedestrians] if lidar is not None else []
         if camera_ok:
             for p in self._camera_peds:
                 if all(math.dist(p.xy_m, q.xy_m) > cfg.pedestrian_merge_m for q in peds):
@@ -245,3 +277,8 @@ class PerceptionPipeline:
         )
         self._time("fusion", t0)
         return FusedBev(labels=labels, degraded=tuple(reasons), pedestrians=tuple(peds), handler=handler)
+
+
+def _predict(p: PedestrianEstimate, t_s: float) -> np.ndarray:
+    """Where a tracked pedestrian is at ``t_s``, at constant velocity."""
+    return np.asarray(p.xy_m) + np.asarray(p.velocity_mps) * (t_s - p.stamp_s)

@@ -48,6 +48,11 @@ class VoxelMapConfig:
     """A voxel is seen through when a return in its direction lies this much farther away."""
     carve_max_range_m: float = 8.0
     """Free-space carving only within this range of the sensor."""
+    free_if_no_return_m: float = 3.0
+    """Within this range, a direction of the sensor's field of view with no return at all is free space
+    (the LiDAR returns reliably this close: no return means its rays went out of range)."""
+    sensor_elevation_range_rad: tuple[float, float] = (math.radians(-35.0), math.radians(35.0))
+    """Elevations the LiDAR scans; directions outside it say nothing about free space."""
     carve_azimuth_bins: int = 720
     """Azimuth bins of the range image used for carving."""
     carve_elevation_bin_rad: float = math.radians(1.5)
@@ -89,6 +94,8 @@ class Occupancy:
     """(nx, ny) float32 highest obstacle voxel centroid above the local ground."""
     last_seen_s: np.ndarray
     """(nx, ny) time an obstacle voxel of the cell was last hit."""
+    hits: np.ndarray
+    """(nx, ny) float32 number of obstacle points accumulated in each cell."""
     origin_xy_m: tuple[float, float]
     """Odom position of the corner of cell [0, 0]."""
     res_m: float
@@ -225,6 +232,17 @@ class VoxelMap:
         self._dyn[hit] = True
         return len(hit)
 
+    def mark_dynamic_cells(self, cells_ij: np.ndarray) -> int:
+        """Mark every voxel in the occupancy cells ``cells_ij`` (M, 2 integer i, j of ``occupancy()``) as
+        dynamic (e.g. the trail a pedestrian left before it was tracked). Returns how many were marked."""
+        cells = np.asarray(cells_ij, dtype=np.int64).reshape(-1, 2)
+        if len(cells) == 0 or len(self._occ) == 0:
+            return 0
+        _, ny, nz = self.config.shape
+        hit = self._occ[np.isin(self._occ // nz, cells[:, 0] * ny + cells[:, 1])]
+        self._dyn[hit] = True
+        return len(hit)
+
     def _clear(self, idx: np.ndarray) -> None:
         self._dyn[idx] = False
         self._count[idx] = 0
@@ -258,7 +276,11 @@ class VoxelMap:
         np.minimum.at(closest, bins(pts, prng), prng)
         idx = np.flatnonzero(cand)
         beyond = closest[bins(rel[idx], rng[idx])]
-        through = idx[np.isfinite(beyond) & (beyond > rng[idx] + cfg.carve_margin_m)]
+        el = np.arcsin(np.clip(rel[idx, 2] / np.maximum(rng[idx], 1e-9), -1.0, 1.0))
+        lo, hi = cfg.sensor_elevation_range_rad
+        in_view = (el > lo + cfg.carve_elevation_bin_rad) & (el < hi - cfg.carve_elevation_bin_rad)
+        no_return = ~np.isfinite(beyond) & in_view & (rng[idx] < cfg.free_if_no_return_m)
+        through = idx[(np.isfinite(beyond) & (beyond > rng[idx] + cfg.carve_margin_m)) | no_return]
         self._clear(self._occ[through])
         keep = np.ones(len(self._occ), dtype=bool)
         keep[through] = False
@@ -303,5 +325,6 @@ class VoxelMap:
         return Occupancy(
             occupied=occupied.reshape(nx, ny), centroid_xy_m=centroid.reshape(nx, ny, 2),
             top_m=np.where(occupied, top, 0.0).astype(np.float32).reshape(nx, ny), last_seen_s=last.reshape(nx, ny),
+            hits=cnt.astype(np.float32).reshape(nx, ny),
             origin_xy_m=self.origin_xy_m, res_m=cfg.voxel_m, stamp_s=self._stamp_s,
         )

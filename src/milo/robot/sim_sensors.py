@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from numba import njit, prange
 
@@ -96,13 +97,14 @@ def _wall_at(grid, ox, oy, inv_res, x, y):
 
 
 @njit(cache=True, parallel=True)
-def cast_rays(origins, dirs, max_range, grid, gox, goy, gres, wall_h, boxes, cylinders, out_t, out_kind, out_id,
-              out_n):
+def cast_rays(origins, dirs, max_range, grid, wall_dist, gox, goy, gres, wall_h, boxes, cylinders, out_t, out_kind,
+              out_id, out_n):
     """First hit along each ray: distance ``out_t``, surface kind (``HIT_*``), primitive index and the
     horizontal surface normal ``out_n`` (N, 2) for shading.
 
     ``boxes`` (B, 6): cx, cy, yaw, half length, half width, height. ``cylinders`` (C, 5): cx, cy,
-    radius, height, is_pedestrian. ``dirs`` must be unit vectors.
+    radius, height, is_pedestrian. ``dirs`` must be unit vectors. Walls are found by marching the
+    raster with steps as long as ``wall_dist`` (metres from each cell to the nearest wall cell) allows.
     """
     n = dirs.shape[0]
     inv_res = 1.0 / gres
@@ -176,12 +178,21 @@ def cast_rays(origins, dirs, max_range, grid, gox, goy, gres, wall_h, boxes, cyl
                         kind = 5 if cylinders[q, 4] > 0.5 else 4
                         nx, ny = 0.0, 0.0
         hl = math.sqrt(dx * dx + dy * dy)
-        if hl > 1e-9:
+        if hl > 1e-9 and not (pz > wall_h and dz >= 0.0):
             step = 0.5 * gres / hl
             t = 0.5 * step
-            while t < best:
-                if _wall_at(grid, gox, goy, inv_res, px + t * dx, py + t * dy):
-                    lo, hi = t - step, t
+            limit = best if dz <= 0.0 else min(best, (wall_h - pz) / dz + step)
+            while t < limit:
+                j = int(math.floor((px + t * dx - gox) * inv_res))
+                i = int(math.floor((py + t * dy - goy) * inv_res))
+                if i < 0 or j < 0 or i >= grid.shape[0] or j >= grid.shape[1]:
+                    break
+                clear = wall_dist[i, j] - 1.5 * gres
+                if clear > 0.0:
+                    t += max(clear / hl, step)
+                    continue
+                if grid[i, j] == 2:
+                    lo, hi = max(t - step, 0.0), t
                     for _ in range(8):
                         mid = 0.5 * (lo + hi)
                         if _wall_at(grid, gox, goy, inv_res, px + mid * dx, py + mid * dy):
@@ -259,6 +270,7 @@ class SimSensors:
 
     def __post_init__(self) -> None:
         self._raster: MapRaster | None = None
+        self._wall_dist: np.ndarray | None = None
         cfg = self.lidar_config
         az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
         el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
@@ -298,7 +310,10 @@ class SimSensors:
         out_kind = np.empty(n, dtype=np.int8)
         out_id = np.empty(n, dtype=np.int32)
         out_n = np.empty((n, 2))
-        cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs), max_range_m, r.labels,
+        if self._wall_dist is None:
+            free = (r.labels != Label.WALL).astype(np.uint8)
+            self._wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
+        cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs), max_range_m, r.labels, self._wall_dist,
                   r.origin_xy_m[0], r.origin_xy_m[1], r.res_m, self.scene.wall_height_m, boxes, cyl,
                   out_t, out_kind, out_id, out_n)
         return out_t, out_kind, out_id, out_n
