@@ -68,3 +68,40 @@ def test_sorting_a_map_into_a_wall_band_an_object_and_a_pedestrian():
     # each band starts at the wall's face (y = 1.02) and extends away from the robot by one wall thickness
     np.testing.assert_allclose(bands[:, 1] - bands[:, 4], 1.02, atol=0.02)
     np.testing.assert_allclose(np.abs(np.sin(bands[:, 2])), 0.0, atol=0.1)
+
+
+def _person_points(cx: float, cy: float, sensor=np.array([0.28, 0.0])) -> np.ndarray:
+    """Points on the side of a 1.7 m, 0.25 m radius person facing the sensor."""
+    facing = math.atan2(sensor[1] - cy, sensor[0] - cx)
+    a = facing + np.linspace(-1.2, 1.2, 20)
+    return np.concatenate([np.column_stack([cx + 0.25 * np.cos(a), cy + 0.25 * np.sin(a), np.full(20, z)])
+                           for z in np.arange(0.2, 1.7, 0.1)])
+
+
+def _map_of(*sweeps) -> VoxelMap:
+    vm = VoxelMap()
+    for t, pts in sweeps:
+        pts = np.asarray(pts, dtype=np.float32)
+        vm.update(LidarScan(points_odom_m=pts, point_dt_s=np.zeros(len(pts), np.float32), stamp_s=t,
+                            sensor_origin_m=(0.28, 0.0, 0.3)), np.zeros(3))
+    return vm
+
+
+def test_people_side_by_side_are_split():
+    vm = _map_of((0.0, np.concatenate([_person_points(4.0, -0.3), _person_points(4.0, 0.3)])))
+    out = sort_occupancy(vm.occupancy(), np.zeros(3), vm.last_points(), np.array([0.28, 0.0]), CFG)
+    assert len(out.pedestrians) == 2 and not out.objects and len(out.wall_bands) == 0
+    ys = sorted(p.xy_m[1] for p in out.pedestrians)
+    np.testing.assert_allclose(ys, [-0.3, 0.3], atol=0.1)
+
+
+def test_a_person_attached_to_their_trail_is_found_and_the_trail_forgotten():
+    # seen further away before being recognised (hidden from the carving by the person in front)
+    early = [(0.2 * k, _person_points(5.0 - 0.4 * k, 0.0)) for k in range(3)]
+    vm = _map_of(*early, (0.6, _person_points(3.8, 0.0)))
+    out = sort_occupancy(vm.occupancy(), np.zeros(3), vm.last_points(), np.array([0.28, 0.0]), CFG)
+    assert len(out.pedestrians) == 1 and out.pedestrians[0].xy_m[0] == pytest.approx(3.8, abs=0.1)
+    assert len(out.trail_cells) > 0 and len(out.wall_bands) == 0
+    assert vm.mark_dynamic_cells(out.trail_cells) > 0
+    after = sort_occupancy(vm.occupancy(), np.zeros(3), vm.last_points(), np.array([0.28, 0.0]), CFG)
+    assert len(after.pedestrians) == 1 and not after.objects and len(after.wall_bands) == 0

@@ -74,3 +74,21 @@ def test_milo_perceive_writes_the_report(tmp_path):
     assert {"iou_walls_obstacles_mean", "iou_walkable_mean", "pedestrian_error_m_mean"} <= set(report["summary"])
     assert sorted(p.name for p in pics.iterdir()) == [
         "bev_fused_vs_sim.png", "camera.png", "detections.png", "mask.png", "voxel_map.png"]
+
+
+def test_tracked_pedestrians_are_predicted_to_the_bev_time():
+    from milo.robot.sim_sensors import SimSensors
+    from milo.world.model import Path, PedestrianTrack, World
+
+    track = PedestrianTrack(times_s=np.array([0.0, 10.0]), xy=np.array([[6.0, 1.0], [6.0, -9.0]]))  # 1 m/s to the right
+    world = World(name="crossing", paths=(Path(kind="polyline", points=np.array([[0.0, 0.0], [10.0, 0.0]]),
+                                               width_m=6.0),), pedestrians=(track,))
+    sensors = SimSensors(world=world, seed=0)
+    pipe = PerceptionPipeline()
+    pose = np.array([3.0, 0.0, 0.0])
+    for t in (0.2, 0.4, 0.6, 0.8):
+        pipe.on_lidar(sensors.lidar(pose, t), pose)
+    (p,) = pipe.lidar_objects.pedestrians
+    assert p.velocity_mps[1] == pytest.approx(-1.0, abs=0.25)
+    (q,) = pipe.bev(pose, 0.95).pedestrians
+    assert np.linalg.norm(np.array(q.xy_m) - track.position(0.95)) < 0.08

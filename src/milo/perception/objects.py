@@ -285,7 +285,9 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         p = person(ij)
         if p is not None:
             pedestrians.append(p)
-        elif not (top >= cfg.pedestrian_min_height_m and extent <= cfg.pedestrian_max_extent_m and not fresh):
+        elif top >= cfg.pedestrian_min_height_m and extent <= cfg.pedestrian_max_extent_m and not fresh:
+            dynamic.append(ij)  # where a person stood and is no longer seen
+        else:
             est = fit_footprint(xy, robot_xy, cfg)
             objects.append(ObjectEstimate(shape=est.shape, center_xy_m=est.center_xy_m, yaw_rad=est.yaw_rad,
                                           half_size_m=est.half_size_m, radius_m=est.radius_m, points_xy_m=xy,
