@@ -70,9 +70,9 @@ def test_sorting_a_map_into_a_wall_band_an_object_and_a_pedestrian():
     np.testing.assert_allclose(np.abs(np.sin(bands[:, 2])), 0.0, atol=0.1)
 
 
-def _person_points(cx: float, cy: float, sensor=np.array([0.28, 0.0])) -> np.ndarray:
-    """Points on the side of a 1.7 m, 0.25 m radius person facing the sensor."""
-    facing = math.atan2(sensor[1] - cy, sensor[0] - cx)
+def _person_points(cx: float, cy: float) -> np.ndarray:
+    """Points on the side of a 1.7 m, 0.25 m radius person facing the sensor at (0.28, 0)."""
+    facing = math.atan2(0.0 - cy, 0.28 - cx)
     a = facing + np.linspace(-1.2, 1.2, 20)
     return np.concatenate([np.column_stack([cx + 0.25 * np.cos(a), cy + 0.25 * np.sin(a), np.full(20, z)])
                            for z in np.arange(0.2, 1.7, 0.1)])
