@@ -1,5 +1,6 @@
 """Model-backed stages built from their configurations with random weights, run end to end through the
-same code path as real weights; weight resolution and its errors."""
+same code path as real weights; weight resolution and its errors. transformers is in the 'test'
+extra, so these never skip; the Ultralytics tests skip only where ultralytics cannot be imported."""
 
 from __future__ import annotations
 
@@ -10,8 +11,6 @@ import pytest
 
 from milo.perception.errors import BackendUnavailableError, MissingWeightsError
 from milo.perception.weights import SEGFORMER, resolve_weights
-
-transformers = pytest.importorskip("transformers", reason="transformers is in the 'test' extra")
 
 
 def _ultralytics_reason() -> str | None:

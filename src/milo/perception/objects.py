@@ -32,7 +32,12 @@ class ClusterConfig:
     """Thresholds that sort occupancy clusters into walls, objects and pedestrians."""
 
     wall_min_extent_m: float = 1.0
-    """Clusters longer than this are walls."""
+    """Clusters longer than this are walls..."""
+    object_max_extent_m: float = 2.5
+    """...unless they are at most this long and at least ``object_min_thickness_m`` thick (a planter or
+    bench seen from two sides; a wall seen now is a thin line)."""
+    object_min_thickness_m: float = 0.25
+    """See ``object_max_extent_m``."""
     wall_thickness_m: float = SIM_WALL_THICKNESS_M
     """Thickness of the band painted behind an observed wall surface (as thick as the simulator draws walls)."""
     pedestrian_min_height_m: float = 1.3
@@ -46,8 +51,9 @@ class ClusterConfig:
     it the LiDAR sees (near the robot the rings no longer reach a person's head)."""
     track_min_height_m: float = 0.3
     """...as long as it is at least this tall."""
-    pedestrian_max_height_m: float = 1.85
-    """Clusters reaching higher (walls reach the map's upper threshold) are never split into people."""
+    pedestrian_max_height_m: float = 1.78
+    """Clusters reaching higher than a person are walls (walls reach the map's upper threshold, 1.9 m),
+    however short the part of them seen."""
     person_split_m: float = 0.6
     """Fresh groups that may hold several people are split into pieces about this long..."""
     group_min_thickness_m: float = 0.15
@@ -254,7 +260,7 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         centre = xy.mean(axis=0)
         near = len(tracked) > 0 and float(np.min(np.linalg.norm(tracked - centre, axis=1))) <= cfg.track_gate_m
         tall = top >= cfg.pedestrian_min_height_m or (near and top >= cfg.track_min_height_m)
-        if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m):
+        if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m and top < cfg.pedestrian_max_height_m):
             return None
         own = pts[np.isin(point_cell, ij[:, 0] * grid.shape[1] + ij[:, 1])]
         body = own[:, :2] if len(own) else xy
@@ -270,7 +276,9 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
             continue
         ij = np.stack(np.unravel_index(idx, grid.shape), axis=1)
         xy, top, fresh, extent = stats(ij)
-        if extent > cfg.wall_min_extent_m:
+        thickness = min(cv2.minAreaRect(xy.astype(np.float32))[1]) if len(xy) > 2 else 0.0
+        if extent > cfg.wall_min_extent_m and not (extent <= cfg.object_max_extent_m
+                                                   and thickness >= cfg.object_min_thickness_m):
             people, rest = _people_in_long_cluster(ij, occ, top, cfg, person) if fresh else ([], ij)
             if people:
                 pedestrians.extend(people)
@@ -285,6 +293,8 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         p = person(ij)
         if p is not None:
             pedestrians.append(p)
+        elif top >= cfg.pedestrian_max_height_m:
+            wall_cells.append(ij)  # a piece of something taller than people: a wall seen in fragments
         elif top >= cfg.pedestrian_min_height_m and extent <= cfg.pedestrian_max_extent_m and not fresh:
             dynamic.append(ij)  # where a person stood and is no longer seen
         else:
