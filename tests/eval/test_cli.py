@@ -30,7 +30,7 @@ def test_json_output_schema(tmp_path: Path, capsys: pytest.CaptureFixture) -> No
     assert set(summary["collisions"]["handler"]) == {"off", "wall", "obst", "ped"}
     assert set(summary["time_under_m_s"]) == {"0.25", "0.5"}
     e = r["scenarios"]["bin_planter"]["episodes"][1]
-    assert e["seed"] == 1 and e["status"] == "ok" and e["steps"] == 3
+    assert e["episode"] == 1 and e["batch_seed"] == 0 and e["status"] == "ok" and e["steps"] == 3
     assert set(e["min_clearance_m"]["robot"]) == {"wall", "obstacle", "pedestrian", "any"}
     assert len(e["trajectory"]["robot"]) == 4
     assert "s_bridge" in capsys.readouterr().out

@@ -21,24 +21,31 @@ class Straight:
 
     name = "straight"
 
-    def reset(self) -> None:
+    def reset(self, num_envs: int) -> None:
         pass
 
-    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
-        return np.array([0.9, 0.0, 0.0])
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        return np.tile([0.9, 0.0, 0.0], (len(ctxs), 1))
 
 
 class NanOnSecondEpisode(Straight):
+    """Returns NaN for the second episode of the batch from its second step on."""
+
     name = "nan_once"
 
-    def __init__(self) -> None:
-        self.episodes = 0
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        out = super().command(obs, ctxs)
+        out[[c.env == 1 and c.t_s > 0 for c in ctxs], 0] = np.nan
+        return out
 
-    def reset(self) -> None:
-        self.episodes += 1
 
-    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
-        return np.array([np.nan, 0.0, 0.0]) if self.episodes == 2 else super().command(obs, ctx)
+class RaisesOnThirdEpisode(Straight):
+    name = "raises"
+
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        if any(c.env == 2 for c in ctxs):
+            raise RuntimeError("controller crashed")
+        return super().command(obs, ctxs)
 
 
 def facing_wall() -> object:
@@ -72,6 +79,13 @@ def test_nan_episode_is_recorded_and_the_others_are_kept() -> None:
     summary = result["scenarios"]["c"]["summary"]
     assert summary["errors"] == 1 and summary["episodes"] == 3
     assert result["overall"]["errors"] == 1
+
+
+def test_an_exception_fails_only_its_episode() -> None:
+    cfg = EvalConfig(episodes=3, max_steps=2, keep_trajectories=False)
+    eps = run_eval(RaisesOnThirdEpisode(), [("c", load_scenario("s_bridge"))], cfg, progress=False)["scenarios"]["c"]
+    assert [e["status"] for e in eps["episodes"]] == ["ok", "ok", "error"]
+    assert eps["episodes"][2]["error"] == "RuntimeError: controller crashed"
 
 
 def test_twist_to_action_inverts_the_env() -> None:

@@ -1,8 +1,9 @@
 """Controllers the evaluation drives: one small interface, a registry, the policy and the costmap.
 
-A controller maps the BEV stack and a ground-truth context to a body twist (forward m/s,
-lateral m/s, yaw rad/s) at the handler's walking speed. The runner passes every twist through
-the safety filter and converts it to the simulator's normalised action, so both controllers are
+A controller maps BEV stacks and ground-truth contexts of a batch of episodes to body twists
+(forward m/s, lateral m/s, yaw rad/s) at the handler's walking speed; batching lets the policy
+run one network call for all episodes of a scenario. The runner passes every twist through the
+safety filter and converts it to the simulator's normalised action, so both controllers are
 judged behind the same filter and actuator.
 """
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from milo.eval.scene import SceneGeometry
 from milo.geometry import VelocityLimits
-from milo.nav.costmap import CostmapConfig, CostmapTracker
+from milo.nav.costmap import CostmapConfig, CostmapPlanner, CostmapTracker
 from milo.sim import kernels
 from milo.spec import Label, metres_per_px
 
@@ -26,6 +27,8 @@ from milo.spec import Label, metres_per_px
 class StepContext:
     """Ground truth at one step that a controller may read (the costmap's camera reads the map)."""
 
+    env: int
+    """Index of the episode in the batch (per-episode controller state is keyed by it)."""
     pose: np.ndarray
     """(3,) robot x, y, yaw in the world frame."""
     t_s: float
@@ -41,11 +44,12 @@ class Controller(Protocol):
 
     name: str
 
-    def reset(self) -> None:
-        """Forget everything from the previous episode."""
+    def reset(self, num_envs: int) -> None:
+        """Start ``num_envs`` new episodes, forgetting the previous ones."""
 
-    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
-        """(3,) body twist for the (9, 200, 200) uint8 BEV stack ``obs`` and ``ctx``."""
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        """(M, 3) body twists for (M, 9, 200, 200) uint8 BEV stacks and their contexts (the M
+        episodes still running, a subset of the batch)."""
 
 
 class ControllerError(ValueError):
@@ -67,15 +71,15 @@ class PolicyController:
                                      max_lateral_mps=m.max_lateral_mps, max_yaw_radps=m.max_yaw_radps)
         self.source = str(path)
 
-    def reset(self) -> None:
+    def reset(self, num_envs: int) -> None:
         self.policy.reset()
 
-    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
-        a = self.policy.act(obs[None])[0].astype(np.float64)
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        a = self.policy.act(obs).astype(np.float64)
         lim = self.limits
-        scale = ctx.speed_mps / lim.target_forward_mps
-        return scale * np.array([lim.target_forward_mps + a[0] * lim.forward_action_scale_mps,
-                                 a[1] * lim.max_lateral_mps, a[2] * lim.max_yaw_radps])
+        scale = np.array([c.speed_mps for c in ctxs])[:, None] / lim.target_forward_mps
+        return scale * np.stack([lim.target_forward_mps + a[:, 0] * lim.forward_action_scale_mps,
+                                 a[:, 1] * lim.max_lateral_mps, a[:, 2] * lim.max_yaw_radps], axis=1)
 
 
 class CostmapController:
@@ -84,11 +88,12 @@ class CostmapController:
     name = "costmap"
 
     def __init__(self, config: CostmapConfig | None = None) -> None:
-        self.tracker = CostmapTracker(config)
-        self.planner = self.tracker.planner
+        self.config = config or CostmapConfig()
+        self.trackers: list[CostmapTracker] = []
+        self.planner = CostmapPlanner(self.config)
 
-    def reset(self) -> None:
-        self.tracker.reset()
+    def reset(self, num_envs: int) -> None:
+        self.trackers = [CostmapTracker(self.config) for _ in range(num_envs)]
 
     def walkable_view(self, ctx: StepContext) -> np.ndarray:
         """(H, W) bool BEV of what the camera's segmentation would call walkable (unmasked by the FOV):
@@ -106,8 +111,9 @@ class CostmapController:
         )
         return labels == Label.WALKABLE
 
-    def command(self, obs: np.ndarray, ctx: StepContext) -> np.ndarray:
-        return self.tracker.step(self.walkable_view(ctx) & self.planner.visible, ctx.pose, ctx.speed_mps)
+    def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
+        return np.stack([self.trackers[c.env].step(self.walkable_view(c) & self.planner.visible, c.pose, c.speed_mps)
+                         for c in ctxs])
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {

@@ -1,10 +1,12 @@
-"""Closed-loop evaluation: controller -> safety filter -> simulator, episode by episode.
+"""Closed-loop evaluation: controller -> safety filter -> simulator, the episodes of a scenario
+stepped together as one batch of envs (one policy call per step for all of them).
 
-Each scenario runs ``episodes`` times with seeds ``seed, seed + 1, ...`` (the simulator's
-``ScenarioVariation`` jitters start pose and pedestrian timing, the handle angles are sampled),
-so two controllers evaluated with the same seed meet the same situations. An episode that
-raises (a NaN command, a broken policy) is recorded as a failed episode with its error; the
-others keep their results.
+A scenario's ``episodes`` run as envs of one batched simulator seeded with ``seed`` (batches of
+at most ``max_batch``, the k-th seeded ``seed + k * max_batch``); the simulator's
+``ScenarioVariation`` jitters start pose and pedestrian timing and the handle angles are sampled
+per env, so two controllers evaluated with the same seed and episode count meet the same
+situations. An episode whose controller fails (a NaN command, an exception) is recorded as a
+failed episode with its error; the others run on and keep their results.
 
 The actuator: the simulator's training action space keeps the robot walking (forward speed
 0.4-1.4 m/s at 0.9 m/s), which would make the safety filter's stop unreachable. The evaluation
@@ -18,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -49,7 +52,9 @@ class EvalConfig:
     episodes: int = 3
     """Runs per scenario."""
     seed: int = 0
-    """Episode i of every scenario uses seed ``seed + i``."""
+    """Seed of each scenario's batch of episodes (see the module docstring)."""
+    max_batch: int = 16
+    """Episodes stepped together at most (memory: two 9 x 200 x 200 frames stacks per episode)."""
     speed_mps: float | None = None
     """Walking speed; None = each scenario's ``speed_mps`` (0.9 m/s for generated worlds)."""
     max_steps: int | None = None
@@ -76,7 +81,7 @@ def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv) -> np.ndarray:
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
-def _make_env(world: World | None, cfg: EvalConfig) -> BatchedGuideDogEnv:
+def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideDogEnv:
     overrides: dict = {}
     if world is None:
         from milo.sim.generate import WorldGenConfig
@@ -84,56 +89,26 @@ def _make_env(world: World | None, cfg: EvalConfig) -> BatchedGuideDogEnv:
         speed = cfg.speed_mps or EVAL_ACTUATOR.target_forward_mps
         walk_s = WorldGenConfig().goal_distance_m / speed
         overrides["episode_steps"] = int(math.ceil(cfg.generated_time_factor * walk_s / RATES.policy_period_s))
-    return make_vec_env(1, seed=cfg.seed, scenario=world, viewport_m=cfg.viewport_m, autoreset=False,
+    # autoreset: an episode that ends is reset and ignored while the others run on
+    return make_vec_env(count, seed=cfg.seed, scenario=world, viewport_m=cfg.viewport_m, autoreset=True,
                         end_at_goal=True, limits=cfg.actuator, **overrides)
 
 
-def _scene(env: BatchedGuideDogEnv, cfg: EvalConfig) -> SceneGeometry:
-    return SceneGeometry(env.grids[0], env.grid_origins[0], env.cfg.map_res_m,
-                         env.obstacles[0, : env.n_obstacles[0]], env.cfg.geometry, cfg.lidar)
+def _pedestrians_at(env: BatchedGuideDogEnv, e: int, t_s: float, tracks: tuple[np.ndarray, ...]) -> np.ndarray:
+    """(P, 3) pedestrians of env ``e`` at ``t_s`` from its track arrays ``tracks`` (copied before a
+    step, since an autoreset overwrites them)."""
+    times, xy, lengths, radii = tracks
+    out = np.zeros((times.shape[1], 3))
+    for k in range(times.shape[1]):
+        m = lengths[e, k]
+        if m >= 2 and times[e, k, 0] <= t_s <= times[e, k, m - 1]:
+            out[k] = (np.interp(t_s, times[e, k, :m], xy[e, k, :m, 0]),
+                      np.interp(t_s, times[e, k, :m], xy[e, k, :m, 1]), radii[e, k])
+    return out
 
 
-def _sample(trace: EpisodeTrace, env: BatchedGuideDogEnv, scene: SceneGeometry, collisions: np.ndarray,
-            goal: bool) -> None:
-    pose, handler = env.poses[0], env.handlers[0, :2]
-    trace.add_sample(pose, handler, scene.clearances(pose, handler, env.peds[0]), collisions,
-                     scene.on_walkable(np.stack([pose[:2], handler])), goal)
-
-
-def run_episode(controller: Controller, env: BatchedGuideDogEnv, seed: int, cfg: EvalConfig,
-                safety: SafetyFilter) -> dict:
-    """One episode; returns its metrics record (raises on a controller or simulator failure)."""
-    obs, _ = env.reset(seed=seed)
-    if cfg.speed_mps is not None:
-        env.set_speed(cfg.speed_mps)
-    controller.reset()
-    scene = _scene(env, cfg)
-    trace = EpisodeTrace(dt_s=env.cfg.dt_s)
-    _sample(trace, env, scene, env.reward_features()[0][0].astype(bool), False)
-    steps = env.max_steps if cfg.max_steps is None else min(env.max_steps, cfg.max_steps)
-    end, clipped = "step_cap", 0
-    for _ in range(steps):
-        pose = env.poses[0].copy()
-        ctx = StepContext(pose=pose, t_s=float(env.t_s[0]), speed_mps=float(env.speed_mps[0]), scene=scene,
-                          peds=env.peds[0].copy())
-        twist = np.asarray(controller.command(obs[0], ctx), dtype=np.float64)
-        if twist.shape != (3,) or not np.isfinite(twist).all():
-            raise FloatingPointError(f"controller {controller.name!r} returned {twist!r} at t = {ctx.t_s:.2f} s: "
-                                     "expected 3 finite numbers (forward_mps, lateral_mps, yaw_radps)")
-        decision = safety.filter_verbose(twist, scene.lidar_points(pose, env.peds[0]))
-        action = twist_to_action(decision.command, env)
-        obs, _, terminated, truncated, info = env.step(action[None])
-        executed = info["twist"][0]
-        clipped += int(not np.allclose(executed, decision.command, atol=1e-6))
-        trace.command.append(executed.copy())
-        trace.interventions.append(decision.interventions)
-        goal = bool(info["goal_reached"][0])
-        _sample(trace, env, scene, info["collisions"][0], goal)
-        if terminated[0] or truncated[0]:
-            end = "goal" if goal else "left_map" if info["left_map"][0] else "time_limit"
-            break
-    record = {"status": "ok", "error": None, "end": end, "actuator_clipped_steps": clipped,
-              "speed_mps": float(env.speed_mps[0]), **episode_metrics(trace)}
+def _record(trace: EpisodeTrace, end: str, speed_mps: float, cfg: EvalConfig) -> dict:
+    record = {"status": "ok", "error": None, "end": end, "speed_mps": speed_mps, **episode_metrics(trace)}
     if cfg.keep_trajectories:
         record["trajectory"] = {
             "dt_s": trace.dt_s,
@@ -142,6 +117,98 @@ def run_episode(controller: Controller, env: BatchedGuideDogEnv, seed: int, cfg:
             "collisions": [[int(i), COLLISION_TERMS[k]] for i, k in np.argwhere(np.array(trace.collisions))],
         }
     return record
+
+
+def _commands(controller: Controller, obs: np.ndarray, ctxs: list[StepContext]) -> tuple[np.ndarray, dict]:
+    """Twists for the running episodes, and {position: error} for those whose controller failed
+    (non-finite output or an exception); a failing batch is retried episode by episode so that
+    only the bad episodes fail."""
+    def check(twist: np.ndarray, ctx: StepContext) -> None:
+        if twist.shape != (3,) or not np.isfinite(twist).all():
+            raise FloatingPointError(f"controller {controller.name!r} returned {twist!r} at t = {ctx.t_s:.2f} s: "
+                                     "expected 3 finite numbers (forward_mps, lateral_mps, yaw_radps)")
+
+    try:
+        twists = np.asarray(controller.command(obs, ctxs), dtype=np.float64)
+        for t, c in zip(twists, ctxs, strict=True):
+            check(t, c)
+        return twists, {}
+    except Exception:  # find the bad episodes below
+        pass
+    twists, errors = np.zeros((len(ctxs), 3)), {}
+    for j, ctx in enumerate(ctxs):
+        try:
+            twist = np.asarray(controller.command(obs[j: j + 1], [ctx]), dtype=np.float64).reshape(-1)
+            check(twist, ctx)
+            twists[j] = twist
+        except Exception as e:  # recorded as this episode's failure
+            errors[j] = e
+    return twists, errors
+
+
+def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, safety: SafetyFilter,
+              on_done: Callable[[], object] | None = None) -> list[dict]:
+    """One episode per env of ``env``, stepped together; returns one record per episode (and calls
+    ``on_done`` as each ends). An episode whose controller fails is recorded with its error; the
+    others run to their end."""
+    n = env.num_envs
+    obs, _ = env.reset(seed=cfg.seed)
+    if cfg.speed_mps is not None:
+        env.set_speed(cfg.speed_mps)
+    controller.reset(n)
+    scenes = [SceneGeometry(env.grids[e].copy(), env.grid_origins[e].copy(), env.cfg.map_res_m,
+                            env.obstacles[e, : env.n_obstacles[e]].copy(), env.cfg.geometry, cfg.lidar)
+              for e in range(n)]
+    traces = [EpisodeTrace(dt_s=env.cfg.dt_s) for _ in range(n)]
+    records: list[dict | None] = [None] * n
+    flags = env.reward_features()[0].astype(bool)
+    for e in range(n):
+        _sample(traces[e], scenes[e], env.poses[e], env.handlers[e, :2], env.peds[e], flags[e], False)
+    steps = env.max_steps if cfg.max_steps is None else min(env.max_steps, cfg.max_steps)
+    speeds = env.speed_mps.copy()
+    for _ in range(steps):
+        running = [e for e in range(n) if records[e] is None]
+        if not running:
+            break
+        ctxs = [StepContext(env=e, pose=env.poses[e].copy(), t_s=float(env.t_s[e]), speed_mps=float(speeds[e]),
+                            scene=scenes[e], peds=env.peds[e].copy()) for e in running]
+        twists, errors = _commands(controller, obs[running], ctxs)
+        actions = np.zeros((n, 3), dtype=np.float32)
+        decisions = {}
+        for j, e in enumerate(running):
+            if j in errors:
+                records[e] = _failed(errors[j])
+                if on_done:
+                    on_done()
+                continue
+            decisions[e] = safety.filter_verbose(twists[j], scenes[e].lidar_points(ctxs[j].pose, ctxs[j].peds))
+            actions[e] = twist_to_action(decisions[e].command, env)
+        tracks = (env.ped_times.copy(), env.ped_xy.copy(), env.ped_len.copy(), env.ped_radius.copy())
+        obs, _, terminated, truncated, info = env.step(actions)
+        for e, decision in decisions.items():
+            trace = traces[e]
+            trace.command.append(info["twist"][e].copy())
+            trace.interventions.append(decision.interventions)
+            goal = bool(info["goal_reached"][e])
+            done = bool(terminated[e] or truncated[e])
+            peds = _pedestrians_at(env, e, float(info["t_s"][e]), tracks) if done else env.peds[e]
+            _sample(trace, scenes[e], info["pose"][e], info["handler_xy"][e], peds, info["collisions"][e], goal)
+            if done:
+                end = "goal" if goal else "left_map" if info["left_map"][e] else "time_limit"
+                records[e] = _record(trace, end, float(speeds[e]), cfg)
+                if on_done:
+                    on_done()
+    for _ in range(sum(r is None for r in records)):
+        if on_done:
+            on_done()
+    return [r if r is not None else _record(traces[e], "step_cap", float(speeds[e]), cfg)
+            for e, r in enumerate(records)]
+
+
+def _sample(trace: EpisodeTrace, scene: SceneGeometry, pose: np.ndarray, handler: np.ndarray, peds: np.ndarray,
+            collisions: np.ndarray, goal: bool) -> None:
+    trace.add_sample(pose, handler, scene.clearances(pose, handler, peds), collisions,
+                     scene.on_walkable(np.stack([pose[:2], handler])), goal)
 
 
 def _failed(error: BaseException, **extra: object) -> dict:
@@ -179,21 +246,16 @@ def run_eval(
     for name, world, count in jobs:
         key = name if name not in results else f"{name}#{len(results)}"
         episodes: list[dict] = []
-        try:
-            env = _make_env(world, cfg)
-        except Exception as e:  # a world the simulator refuses fails its episodes, not the run
-            env, env_error = None, e
-        for i in range(count):
-            seed = cfg.seed + i
-            if env is None:
-                record = _failed(env_error, episode=i, seed=seed)
-            else:
-                try:
-                    record = {"episode": i, "seed": seed, **run_episode(controller, env, seed, cfg, safety)}
-                except Exception as e:  # one bad episode is a recorded failure, never a lost run
-                    record = _failed(e, episode=i, seed=seed)
-            episodes.append(record)
-            bar.update(1)
+        for first in range(0, count, cfg.max_batch):
+            size = min(cfg.max_batch, count - first)
+            batch_cfg = dataclasses.replace(cfg, seed=cfg.seed + first)
+            try:
+                env = _make_env(world, size, batch_cfg)
+                records = run_batch(controller, env, batch_cfg, safety, on_done=lambda: bar.update(1))
+            except Exception as e:  # a world the simulator refuses fails its episodes, not the run
+                records = [_failed(e) for _ in range(size)]
+                bar.update(size)
+            episodes += [{"episode": first + i, "batch_seed": batch_cfg.seed, **r} for i, r in enumerate(records)]
         results[key] = {"summary": summarize(episodes), "episodes": episodes}
     bar.close()
     everything = [e for r in results.values() for e in r["episodes"]]
