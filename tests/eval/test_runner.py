@@ -168,3 +168,15 @@ def test_shipped_scenarios_are_plausible(path: Path) -> None:
         t = np.arange(track.times_s[0], track.times_s[-1], 0.25)
         on = raster.label_at(np.array([track.position(s) for s in t])) == Label.WALKABLE
         assert on.mean() >= 0.95, f"{world.name}: pedestrian {k} is on the walkable ground {on.mean():.0%} of the time"
+
+
+def test_final_sample_uses_the_pedestrians_of_the_ending_episode() -> None:
+    from milo.eval.runner import _pedestrians_at
+
+    env = make_vec_env(2, seed=0, scenario="corridor_oncoming", autoreset=False)
+    env.reset(seed=0)
+    tracks = (env.ped_times.copy(), env.ped_xy.copy(), env.ped_len.copy(), env.ped_radius.copy())
+    for _ in range(12):
+        env.step(np.zeros((2, 3), np.float32))
+    assert (env.peds[1, :, 2] > 0).any()
+    np.testing.assert_allclose(_pedestrians_at(1, float(env.t_s[1]), tracks), env.peds[1], atol=1e-9)

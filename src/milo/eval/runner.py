@@ -71,10 +71,10 @@ class EvalConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
 
 
-def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv) -> np.ndarray:
-    """Inverse of ``env.action_to_twist`` for env 0, clipped to [-1, 1]: (3,) float32."""
+def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv, index: int = 0) -> np.ndarray:
+    """Inverse of ``env.action_to_twist`` for env ``index``, clipped to [-1, 1]: (3,) float32."""
     lim = env.cfg.limits
-    scale = float(env.speed_mps[0]) / lim.target_forward_mps
+    scale = float(env.speed_mps[index]) / lim.target_forward_mps
     t = np.asarray(twist, dtype=np.float64) / scale
     a = np.array([(t[0] - lim.target_forward_mps) / lim.forward_action_scale_mps,
                   t[1] / lim.max_lateral_mps, t[2] / lim.max_yaw_radps])
@@ -94,9 +94,9 @@ def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideD
                         end_at_goal=True, limits=cfg.actuator, **overrides)
 
 
-def _pedestrians_at(env: BatchedGuideDogEnv, e: int, t_s: float, tracks: tuple[np.ndarray, ...]) -> np.ndarray:
-    """(P, 3) pedestrians of env ``e`` at ``t_s`` from its track arrays ``tracks`` (copied before a
-    step, since an autoreset overwrites them)."""
+def _pedestrians_at(e: int, t_s: float, tracks: tuple[np.ndarray, ...]) -> np.ndarray:
+    """(P, 3) pedestrians of env ``e`` at ``t_s`` from the env's track arrays ``tracks`` (copied
+    before a step, since an autoreset overwrites them)."""
     times, xy, lengths, radii = tracks
     out = np.zeros((times.shape[1], 3))
     for k in range(times.shape[1]):
@@ -182,7 +182,7 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
                     on_done()
                 continue
             decisions[e] = safety.filter_verbose(twists[j], scenes[e].lidar_points(ctxs[j].pose, ctxs[j].peds))
-            actions[e] = twist_to_action(decisions[e].command, env)
+            actions[e] = twist_to_action(decisions[e].command, env, e)
         tracks = (env.ped_times.copy(), env.ped_xy.copy(), env.ped_len.copy(), env.ped_radius.copy())
         obs, _, terminated, truncated, info = env.step(actions)
         for e, decision in decisions.items():
@@ -191,7 +191,7 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
             trace.interventions.append(decision.interventions)
             goal = bool(info["goal_reached"][e])
             done = bool(terminated[e] or truncated[e])
-            peds = _pedestrians_at(env, e, float(info["t_s"][e]), tracks) if done else env.peds[e]
+            peds = _pedestrians_at(e, float(info["t_s"][e]), tracks) if done else env.peds[e]
             _sample(trace, scenes[e], info["pose"][e], info["handler_xy"][e], peds, info["collisions"][e], goal)
             if done:
                 end = "goal" if goal else "left_map" if info["left_map"][e] else "time_limit"
