@@ -180,3 +180,22 @@ def test_final_sample_uses_the_pedestrians_of_the_ending_episode() -> None:
         env.step(np.zeros((2, 3), np.float32))
     assert (env.peds[1, :, 2] > 0).any()
     np.testing.assert_allclose(_pedestrians_at(1, float(env.t_s[1]), tracks), env.peds[1], atol=1e-9)
+
+
+def test_costmap_camera_sees_obstacles_as_not_floor() -> None:
+    from milo.eval.scene import SceneGeometry
+    from milo.spec import body_to_pixel
+
+    world = load_scenario("bin_planter")
+    env = make_vec_env(1, seed=0, scenario=world, autoreset=False)
+    env.reset(seed=0)
+    scene = SceneGeometry(env.grids[0], env.grid_origins[0], env.cfg.map_res_m, env.obstacles[0, :2])
+    controller = CostmapController()
+    pose = np.array([6.0, 0.0, np.pi])  # facing the bin at (3.5, 0.6), 2.5 m ahead and 0.6 m to the right
+    view = controller.walkable_view(StepContext(env=0, pose=pose, t_s=0.0, speed_mps=0.9, scene=scene,
+                                                peds=np.zeros((0, 3))))
+    cfg = controller.planner.config
+    row, col = (int(v) for v in body_to_pixel(2.5, -0.6, cfg.viewport_m, cfg.size_px))
+    assert not view[row, col]  # the bin
+    row, col = (int(v) for v in body_to_pixel(1.5, 0.0, cfg.viewport_m, cfg.size_px))
+    assert view[row, col]  # open floor on the way
