@@ -291,8 +291,10 @@ def write_report(results: list[dict], out_dir: str | Path, title: str = "Milo ev
     md += ["", METRICS_NOTE, "", "## Plots", ""]
     plots = [
         ("success.png", "success rate", lambda sc: sc["summary"]["success_rate"]),
-        ("handler_collisions.png", "episodes with a handler collision",
+        ("handler_collisions.png", "episodes with a handler collision (any kind)",
          lambda sc: float(np.mean([_handler_hit(e) for e in sc["episodes"]]))),
+        ("handler_contacts.png", "episodes with a handler wall/obstacle/pedestrian contact",
+         lambda sc: float(np.mean([_handler_hit(e, FAILING_KINDS) for e in sc["episodes"]]))),
         ("min_clearance_robot.png", "robot min clearance, mean over episodes (m)",
          lambda sc: sc["summary"]["mean_min_clearance_m"]["robot"]),
         ("min_clearance_handler.png", "handler min clearance, mean over episodes (m)",
