@@ -293,15 +293,23 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         p = person(ij)
         if p is not None:
             pedestrians.append(p)
-        elif top >= cfg.pedestrian_max_height_m:
+            continue
+        if top >= cfg.pedestrian_max_height_m:
             wall_cells.append(ij)  # a piece of something taller than people: a wall seen in fragments
-        elif top >= cfg.pedestrian_min_height_m and extent <= cfg.pedestrian_max_extent_m and not fresh:
-            dynamic.append(ij)  # where a person stood and is no longer seen
-        else:
-            est = fit_footprint(xy, robot_xy, cfg)
-            objects.append(ObjectEstimate(shape=est.shape, center_xy_m=est.center_xy_m, yaw_rad=est.yaw_rad,
-                                          half_size_m=est.half_size_m, radius_m=est.radius_m, points_xy_m=xy,
-                                          top_m=top))
+            continue
+        if top >= cfg.pedestrian_min_height_m and extent <= cfg.wall_min_extent_m:
+            if not fresh:
+                dynamic.append(ij)  # where people stood and are no longer seen
+                continue
+            people, ij = _people_in_long_cluster(ij, occ, top, cfg, person, thin_groups=True)
+            pedestrians.extend(people)
+            if len(ij) == 0:
+                continue
+            xy = occ.centroid_xy_m[ij[:, 0], ij[:, 1]].astype(np.float64)
+        est = fit_footprint(xy, robot_xy, cfg)
+        objects.append(ObjectEstimate(shape=est.shape, center_xy_m=est.center_xy_m, yaw_rad=est.yaw_rad,
+                                      half_size_m=est.half_size_m, radius_m=est.radius_m, points_xy_m=xy,
+                                      top_m=top))
     cells = np.concatenate(wall_cells) if wall_cells else np.zeros((0, 2), dtype=np.int64)
     trail = np.concatenate(dynamic) if dynamic else np.zeros((0, 2), dtype=np.int64)
     return LidarObjects(wall_bands=wall_bands(occ, cells, robot_xy, cfg.wall_thickness_m), objects=objects,
@@ -309,11 +317,11 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
 
 
 def _people_in_long_cluster(ij: np.ndarray, occ: Occupancy, top: float, config: ClusterConfig,
-                            person) -> tuple[list[PedestrianEstimate], np.ndarray]:
-    """People inside a long cluster that is not a tall wall: the freshly seen parts of it that are person
+                            person, thin_groups: bool = False) -> tuple[list[PedestrianEstimate], np.ndarray]:
+    """People inside a cluster that is not a tall wall: the freshly seen parts of it that are person
     sized (a person still attached to the trail it left before it was tracked), and thick fresh parts
-    split into person-sized pieces (people walking side by side). Returns the people and the cells
-    left over."""
+    (any fresh part with ``thin_groups``) split into person-sized pieces (people walking side by side).
+    Returns the people and the cells left over."""
     if top >= config.pedestrian_max_height_m:
         return [], ij
     seen = occ.last_seen_s[ij[:, 0], ij[:, 1]] >= occ.stamp_s - config.fresh_s
@@ -332,7 +340,7 @@ def _people_in_long_cluster(ij: np.ndarray, occ: Occupancy, top: float, config: 
         long_m, thick_m = max(w, h) + occ.res_m, min(w, h)
         if long_m <= config.pedestrian_max_extent_m:
             pieces = [members]
-        elif thick_m >= config.group_min_thickness_m:
+        elif thin_groups or thick_m >= config.group_min_thickness_m:
             k = min(8, math.ceil(long_m / config.person_split_m))
             labels = _kmeans(xy, k)
             pieces = [members[labels == q] for q in range(k) if (labels == q).any()]

@@ -7,6 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from milo.geometry import world_to_body
 from milo.perception.pipeline import FusedBev, PerceptionPipeline
 from milo.perception.types import CameraFrame
 from milo.spec import colorize
@@ -31,8 +32,6 @@ def detections_overlay(frame: CameraFrame, pipe: PerceptionPipeline, pose: np.nd
     cam = frame.camera
     lid = pipe.lidar_objects
     if lid is not None:
-        from milo.geometry import world_to_body
-
         for o in lid.objects:
             xy = world_to_body(pose, o.points_xy_m)
             for z in (0.05, max(o.top_m, 0.1)):

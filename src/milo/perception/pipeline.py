@@ -18,7 +18,7 @@ from milo.bev.floor import IGNORE, FloorConfig, FloorGrid
 from milo.bev.fusion import fuse
 from milo.geometry import GO2, RobotGeometry, world_to_body
 from milo.perception.depth import DepthCalibration, DepthEstimator, calibrate_depth, depth_pedestrian
-from milo.perception.detection import Detection, Detector, floor_projection_pedestrian, link_detections
+from milo.perception.detection import PERSON, Detection, Detector, floor_projection_pedestrian, link_detections
 from milo.perception.errors import PerceptionInputError, TimestampError
 from milo.perception.handle import HandleCalibration, HandlerEstimate, estimate_handler
 from milo.perception.objects import ClusterConfig, LidarObjects, PedestrianEstimate, sort_occupancy
@@ -193,7 +193,7 @@ class PerceptionPipeline:
             self._time("linking", t0)
         else:
             unlinked = dets
-        people = [d for d in unlinked if d.label == "person"]
+        people = [d for d in unlinked if d.label == PERSON]
         if people and self.depth is not None:
             t0 = time.perf_counter()
             depth_map = self._calibrated_depth(image, frame, pose)
