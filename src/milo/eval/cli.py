@@ -12,6 +12,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from milo.world.model import World
 
 POLICY_SPEEDS_MPS: tuple[float, ...] = (0.6, 0.9, 1.2)
 """The policy's walking speeds in the comparison, as in the paper."""
@@ -41,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _scenarios(args: argparse.Namespace) -> list[tuple[str, object, str]]:
+def _scenarios(args: argparse.Namespace) -> list[tuple[str, World, str]]:
     from milo.world.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 
     paths = args.scenarios

@@ -9,6 +9,7 @@ handler collision in every bridge and bin run) and lists the policy's weak spots
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +121,8 @@ def trajectory_figure(world: World, runs: list[tuple[str, tuple[float, ...], lis
     return path
 
 
-def _bar_plot(names: list[str], results: list[dict], value: object, ylabel: str, path: Path) -> Path:
+def _bar_plot(names: list[str], results: list[dict], value: Callable[[dict], float | None], ylabel: str,
+              path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names)), 3.4))
