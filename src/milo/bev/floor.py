@@ -134,7 +134,9 @@ class FloorGrid:
             return (np.floor((np.arctan2(dy, dx) + math.pi) / cfg.occlusion_bin_rad).astype(np.int64)) % n_bins
 
         nearest = np.full(n_bins, np.inf)
-        np.minimum.at(nearest, bins(occ[:, 0], occ[:, 1]), np.hypot(occ[:, 0], occ[:, 1]))
+        b, r = bins(occ[:, 0], occ[:, 1]), np.hypot(occ[:, 0], occ[:, 1])
+        for shift in (-1, 0, 1):  # occluders are sampled points: let each cover its neighbouring bins too
+            np.minimum.at(nearest, (b + shift) % n_bins, r)
         dx, dy = np.broadcast_arrays(wx - eye_xy[0], wy - eye_xy[1])
         return np.hypot(dx, dy) > nearest[bins(dx, dy)] + cfg.occlusion_margin_m
 

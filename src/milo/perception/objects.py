@@ -235,6 +235,9 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
     robot_xy = np.asarray(robot_pose, dtype=np.float64)[:2]
     grid = occ.occupied.astype(np.uint8)
     n, comp = cv2.connectedComponents(grid, connectivity=8)
+    # the height reached within two cells of each cell: a sparse far wall falls apart into person-sized
+    # fragments, but some of them reach the wall's full height
+    near_top = cv2.dilate(np.where(occ.occupied, occ.top_m, 0.0).astype(np.float32), np.ones((5, 5), np.uint8))
     res = occ.res_m
     ox, oy = occ.origin_xy_m
     pts = np.asarray(sweep_points_m, dtype=np.float64).reshape(-1, 3)
@@ -260,7 +263,8 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         centre = xy.mean(axis=0)
         near = len(tracked) > 0 and float(np.min(np.linalg.norm(tracked - centre, axis=1))) <= cfg.track_gate_m
         tall = top >= cfg.pedestrian_min_height_m or (near and top >= cfg.track_min_height_m)
-        if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m and top < cfg.pedestrian_max_height_m):
+        reach = float(near_top[ij[:, 0], ij[:, 1]].max())
+        if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m and reach < cfg.pedestrian_max_height_m):
             return None
         own = pts[np.isin(point_cell, ij[:, 0] * grid.shape[1] + ij[:, 1])]
         body = own[:, :2] if len(own) else xy
@@ -294,7 +298,7 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         if p is not None:
             pedestrians.append(p)
             continue
-        if top >= cfg.pedestrian_max_height_m:
+        if float(near_top[ij[:, 0], ij[:, 1]].max()) >= cfg.pedestrian_max_height_m:
             wall_cells.append(ij)  # a piece of something taller than people: a wall seen in fragments
             continue
         if top >= cfg.pedestrian_min_height_m and extent <= cfg.wall_min_extent_m:

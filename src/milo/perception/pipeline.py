@@ -179,7 +179,10 @@ class PerceptionPipeline:
         occluders = None
         if self._occupancy is not None:
             occ = self._occupancy
-            occluders = occ.centroid_xy_m[occ.occupied]
+            ring = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+            people = [np.asarray(p.xy_m) + p.radius_m * np.column_stack([np.cos(ring), np.sin(ring)])
+                      for p in (self._lidar.pedestrians if self._lidar is not None else [])]
+            occluders = np.concatenate([occ.centroid_xy_m[occ.occupied].astype(np.float64), *people])
         self.floor.update(mask, frame.camera, pose, frame.stamp_s, occluders)
         self._time("floor_projection", t0)
         radius = self.config.clusters.pedestrian_radius_m
