@@ -180,7 +180,7 @@ class PerceptionPipeline:
         if self._occupancy is not None:
             occ = self._occupancy
             ring = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
-            people = [np.asarray(p.xy_m) + p.radius_m * np.column_stack([np.cos(ring), np.sin(ring)])
+            people = [_predict(p, frame.stamp_s) + p.radius_m * np.column_stack([np.cos(ring), np.sin(ring)])
                       for p in (self._lidar.pedestrians if self._lidar is not None else [])]
             occluders = np.concatenate([occ.centroid_xy_m[occ.occupied].astype(np.float64), *people])
         self.floor.update(mask, frame.camera, pose, frame.stamp_s, occluders)
