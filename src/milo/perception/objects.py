@@ -14,6 +14,7 @@ simulator's walls (drawn from the path edge outward, ``SIM_WALL_THICKNESS_M`` th
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -321,7 +322,8 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
 
 
 def _people_in_long_cluster(ij: np.ndarray, occ: Occupancy, top: float, config: ClusterConfig,
-                            person, thin_groups: bool = False) -> tuple[list[PedestrianEstimate], np.ndarray]:
+                            person: Callable[[np.ndarray], PedestrianEstimate | None],
+                            thin_groups: bool = False) -> tuple[list[PedestrianEstimate], np.ndarray]:
     """People inside a cluster that is not a tall wall: the freshly seen parts of it that are person
     sized (a person still attached to the trail it left before it was tracked), and thick fresh parts
     (any fresh part with ``thin_groups``) split into person-sized pieces (people walking side by side).
