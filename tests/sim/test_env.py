@@ -129,5 +129,5 @@ def test_speed_scales_the_whole_command():
 
 
 def test_unknown_backend_is_named():
-    with pytest.raises(ValueError, match="unknown simulator backend 'cuda'.*numba-cpu"):
+    with pytest.raises(ValueError, match=r"unknown simulator backend 'cuda'.*numba-cpu"):
         make_vec_env(1, backend="cuda")
