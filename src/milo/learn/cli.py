@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import typing
 from pathlib import Path
@@ -43,6 +44,9 @@ def _overrides(args: argparse.Namespace) -> dict[str, object]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # before torch loads OpenMP: idle threads sleep instead of spinning; on a shared 2-core
+    # machine spinning made an update step 4.8x slower (bench/train.py notes)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from milo.learn.config import TrainConfig
     from milo.learn.train import CheckpointError, checkpoint_config, export_checkpoint, latest_checkpoint, train
 

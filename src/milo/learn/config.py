@@ -7,7 +7,11 @@ own defaults differ from the paper:
 - learning rate: rsl-rl's ``PPO`` defaults to 1e-3, the paper uses 3e-4. We start at 3e-4.
 - schedule: rsl-rl defaults to ``"adaptive"``, which rescales the learning rate after every
   mini-batch to keep the policy's KL change near ``desired_kl`` (the paper's 0.01 only means
-  something under it), so 3e-4 is only the starting value. We keep ``"adaptive"``.
+  something under it), so 3e-4 would only be the starting value. With our 256-sample
+  mini-batches it held the rate at a median 5e-5 (10th percentile: its 1e-5 floor; 90th:
+  1.1e-4) over 176 iterations, 6x below the paper's stated 3e-4, so we train ``"fixed"`` at
+  3e-4 (held-out quality at 150 iterations was the same within noise: 15 % vs 10 % of 100
+  episodes collision-free). ``desired_kl`` is kept for ``--schedule adaptive``.
 - observation normalisation: the paper's table says "True", but rsl-rl's ``CNNModel``
   normalises only 1-D groups and never image groups, and our only group is the BEV image. The
   adapter scales it to [0, 1] instead (``milo.learn.rsl_env``), so the flag is left off.
@@ -17,6 +21,9 @@ own defaults differ from the paper:
   so leaving the path costs 0.2 per step and wins. A first run showed it: the robot's off-road
   step share rose from 0.70 to 0.81 in 20 iterations (walking straight: 0.60). We train with
   -1.0 (robot) and -0.5 (handler, who cannot always fit on a 1.1 m path), see ``reward_coeffs``.
+- value clipping: rsl-rl clips value updates to +-0.2 per iteration, sized for rewards scaled
+  by the sim's dt; the paper's rewards are per step, so we train without it
+  (``use_clipped_value_loss``).
 - policy noise: rsl-rl's Gaussian starts at std 1.0; actions are clipped to [-1, 1], where a
   std of 1.0 puts a third of the samples on the clip and makes the jerk term dominate, so we
   start at 0.5 (``init_noise_std``).
@@ -76,8 +83,8 @@ class TrainConfig:
     """BEV viewport side (the paper trains and deploys at 4 m)."""
     learning_rate: float = 3e-4
     """Initial Adam learning rate (paper 3e-4; rsl-rl default 1e-3)."""
-    schedule: str = "adaptive"
-    """``"adaptive"`` (KL-driven, rsl-rl's default and what makes ``desired_kl`` matter) or ``"fixed"``."""
+    schedule: str = "fixed"
+    """``"fixed"`` or ``"adaptive"`` (KL-driven, rsl-rl's default; see the module docstring)."""
     desired_kl: float = 0.01
     clip_param: float = 0.2
     num_learning_epochs: int = 5
@@ -89,6 +96,11 @@ class TrainConfig:
     value_loss_coef: float = 1.0
     """rsl-rl default; the paper does not list it."""
     max_grad_norm: float = 1.0
+    use_clipped_value_loss: bool = False
+    """rsl-rl's default (True) clips each value prediction to within ``clip_param`` (0.2) of its
+    rollout value. With the paper's per-step rewards (returns ~150) the critic then moves ~0.2
+    per iteration and needs hundreds of iterations to reach the returns' scale; off, the value
+    loss fell to 136 by iteration 45 where the clipped run was still at 303."""
     init_noise_std: float = 0.5
     """Initial std of the Gaussian policy, in normalised action units (rsl-rl default 1.0)."""
     actor_hidden_dims: tuple[int, ...] = (256, 256, 256)
@@ -99,7 +111,9 @@ class TrainConfig:
     per model, so it saves no compute (measured: 2.88 vs 2.96 s per update at 50 px); off keeps
     the value loss from shaping the policy's features."""
     num_threads: int = 2
-    """torch intra-op threads (this machine has 2 cores; 1 thread measured 1.9x slower)."""
+    """torch intra-op threads (this machine has 2 cores; 1 thread measured 1.9x slower on an idle
+    machine). ``milo train`` sets ``OMP_WAIT_POLICY=PASSIVE``: with the cores shared, spinning
+    OpenMP threads made an update step 4.8x slower (1071 vs 221 ms per 256-sample mini-batch)."""
     checkpoint_interval_iters: int = 25
     """Write a checkpoint every this many iterations (and at the end)."""
     figure_interval_iters: int = 10
@@ -181,6 +195,7 @@ class TrainConfig:
                 "entropy_coef": self.entropy_coef,
                 "value_loss_coef": self.value_loss_coef,
                 "max_grad_norm": self.max_grad_norm,
+                "use_clipped_value_loss": self.use_clipped_value_loss,
                 "share_cnn_encoders": self.share_cnn_encoder,
             },
             "actor": {
