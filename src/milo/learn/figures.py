@@ -36,7 +36,6 @@ def plot_training(history: Sequence[dict[str, Any]], path: str | Path, title: st
     ax[1].plot(*_series(history, "episode/length"))
     ax[1].set_title("episode length [steps]")
     ax[2].plot(*_series(history, "episode/collision_free"), label="collision-free episodes (train)")
-    ax[2].plot(*_series(history, "eval/success_rate"), "o-", label="collision-free episodes (held-out)")
     ax[2].plot(*_series(history, "speed/forward_mps"), label="forward speed [m/s]")
     ax[2].axhline(0.9, color="grey", lw=0.5, ls="--")
     ax[2].set_ylim(0.0, 1.5)
