@@ -1,9 +1,9 @@
 """Painting odom-frame shapes into the BEV label image of a robot pose.
 
 Pixel (row, col) takes a shape's label when the pixel centre (``spec.pixel_to_body(row, col)``
-taken to odom) lies inside the shape, boundary included: the simulator's rule, evaluated with
-the simulator's arithmetic, so a shape painted here covers exactly the pixels the simulator
-gives it, boundary pixels included.
+taken to odom) lies inside the shape, boundary included: the simulator's rule, with the
+simulator's own primitives (``milo.bev.draw``), so a shape painted here covers exactly the
+pixels the simulator gives it, boundary pixels included.
 """
 
 from __future__ import annotations
@@ -13,64 +13,23 @@ import math
 import numpy as np
 from numba import njit
 
+from milo.bev.draw import paint_box, paint_disc
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, metres_per_px
 
 
 @njit(cache=True)
-def _pixel_frame(h, w, cx, cy, cos_v, sin_v, res):
-    # world position of pixel (r, c) centre is affine in (r, c): p = p00 + r * dr + c * dc, computed with the
-    # same operations as milo.sim.kernels so that pixels on a shape's boundary fall the same way
-    bx0, by0 = (h * 0.5 - 0.5) * res, (w * 0.5 - 0.5) * res
-    return (cx + cos_v * bx0 - sin_v * by0, cy + sin_v * bx0 + cos_v * by0,
-            -cos_v * res, -sin_v * res, sin_v * res, -cos_v * res)
-
-
-@njit(cache=True)
-def _bounds(h, w, cx, cy, cos_v, sin_v, res, ex, ey, radius):
-    dx, dy = ex - cx, ey - cy
-    row = h * 0.5 - (cos_v * dx + sin_v * dy) / res
-    col = w * 0.5 - (-sin_v * dx + cos_v * dy) / res
-    rpx = radius / res + 1.0
-    return (max(0, int(math.floor(row - rpx))), min(h, int(math.ceil(row + rpx)) + 1),
-            max(0, int(math.floor(col - rpx))), min(w, int(math.ceil(col + rpx)) + 1))
-
-
-@njit(cache=True)
 def _paint_boxes(out, view, res, boxes, label):
-    h, w = out.shape
-    cx, cy, yaw = view[0], view[1], view[2]
-    cos_v, sin_v = math.cos(yaw), math.sin(yaw)
-    px0, py0, drx, dry, dcx, dcy = _pixel_frame(h, w, cx, cy, cos_v, sin_v, res)
+    cos_v, sin_v = math.cos(view[2]), math.sin(view[2])
     for k in range(boxes.shape[0]):
-        ex, ey, eyaw, a, b = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3], boxes[k, 4]
-        r0, r1, c0, c1 = _bounds(h, w, cx, cy, cos_v, sin_v, res, ex, ey, math.hypot(a, b))
-        ce, se = math.cos(eyaw), math.sin(eyaw)
-        wx0, wy0 = px0 - ex, py0 - ey
-        for r in range(r0, r1):
-            for c in range(c0, c1):
-                dx = wx0 + r * drx + c * dcx
-                dy = wy0 + r * dry + c * dcy
-                if abs(ce * dx + se * dy) <= a and abs(-se * dx + ce * dy) <= b:
-                    out[r, c] = label
+        paint_box(out, view[0], view[1], cos_v, sin_v, res, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3],
+                  boxes[k, 4], label)
 
 
 @njit(cache=True)
 def _paint_discs(out, view, res, discs, label):
-    h, w = out.shape
-    cx, cy, yaw = view[0], view[1], view[2]
-    cos_v, sin_v = math.cos(yaw), math.sin(yaw)
-    px0, py0, drx, dry, dcx, dcy = _pixel_frame(h, w, cx, cy, cos_v, sin_v, res)
+    cos_v, sin_v = math.cos(view[2]), math.sin(view[2])
     for k in range(discs.shape[0]):
-        ex, ey, rad = discs[k, 0], discs[k, 1], discs[k, 2]
-        r0, r1, c0, c1 = _bounds(h, w, cx, cy, cos_v, sin_v, res, ex, ey, rad)
-        wx0, wy0 = px0 - ex, py0 - ey
-        r2 = rad * rad
-        for r in range(r0, r1):
-            for c in range(c0, c1):
-                dx = wx0 + r * drx + c * dcx
-                dy = wy0 + r * dry + c * dcy
-                if dx * dx + dy * dy <= r2:
-                    out[r, c] = label
+        paint_disc(out, view[0], view[1], cos_v, sin_v, res, discs[k, 0], discs[k, 1], discs[k, 2], label)
 
 
 def paint_boxes(labels: np.ndarray, pose: np.ndarray, boxes_odom: np.ndarray, label: int,

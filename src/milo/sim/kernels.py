@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from milo.bev.draw import paint_box, paint_disc
 from milo.spec import PALETTE, Label
 
 OFFROAD = np.uint8(Label.OFFROAD)
@@ -82,61 +83,6 @@ def bake_gaps(grid, gaps, row_offset, col_offset):
             j += run
 
 
-@njit(cache=True, inline="always")
-def _bbox(out_h, out_w, cx, cy, cos_v, sin_v, res, ex, ey, radius):
-    """Pixel-row/col bounds of a disc of ``radius`` around world point (ex, ey) in a view."""
-    dx, dy = ex - cx, ey - cy
-    bx = cos_v * dx + sin_v * dy
-    by = -sin_v * dx + cos_v * dy
-    row = out_h * 0.5 - bx / res
-    col = out_w * 0.5 - by / res
-    rpx = radius / res + 1.0
-    r0 = max(0, int(math.floor(row - rpx)))
-    r1 = min(out_h, int(math.ceil(row + rpx)) + 1)
-    c0 = max(0, int(math.floor(col - rpx)))
-    c1 = min(out_w, int(math.ceil(col + rpx)) + 1)
-    return r0, r1, c0, c1
-
-
-@njit(cache=True)
-def _paint_box(out, cx, cy, cos_v, sin_v, res, ex, ey, eyaw, a, b, label):
-    h, w = out.shape
-    r0, r1, c0, c1 = _bbox(h, w, cx, cy, cos_v, sin_v, res, ex, ey, math.hypot(a, b))
-    ce, se = math.cos(eyaw), math.sin(eyaw)
-    # world position of pixel (r, c) centre is affine in (r, c): p = p00 + r*dr + c*dc
-    bx0, by0 = (h * 0.5 - 0.5) * res, (w * 0.5 - 0.5) * res
-    wx0 = cx + cos_v * bx0 - sin_v * by0 - ex
-    wy0 = cy + sin_v * bx0 + cos_v * by0 - ey
-    drx, dry = -cos_v * res, -sin_v * res
-    dcx, dcy = sin_v * res, -cos_v * res
-    for r in range(r0, r1):
-        for c in range(c0, c1):
-            dx = wx0 + r * drx + c * dcx
-            dy = wy0 + r * dry + c * dcy
-            lx = ce * dx + se * dy
-            ly = -se * dx + ce * dy
-            if abs(lx) <= a and abs(ly) <= b:
-                out[r, c] = label
-
-
-@njit(cache=True)
-def _paint_disc(out, cx, cy, cos_v, sin_v, res, ex, ey, radius, label):
-    h, w = out.shape
-    r0, r1, c0, c1 = _bbox(h, w, cx, cy, cos_v, sin_v, res, ex, ey, radius)
-    bx0, by0 = (h * 0.5 - 0.5) * res, (w * 0.5 - 0.5) * res
-    wx0 = cx + cos_v * bx0 - sin_v * by0 - ex
-    wy0 = cy + sin_v * bx0 + cos_v * by0 - ey
-    drx, dry = -cos_v * res, -sin_v * res
-    dcx, dcy = sin_v * res, -cos_v * res
-    r2 = radius * radius
-    for r in range(r0, r1):
-        for c in range(c0, c1):
-            dx = wx0 + r * drx + c * dcx
-            dy = wy0 + r * dry + c * dcy
-            if dx * dx + dy * dy <= r2:
-                out[r, c] = label
-
-
 @njit(cache=True)
 def render_labels(
     out, grid, origin_x, origin_y, grid_res, ground_lut,
@@ -179,15 +125,15 @@ def render_labels(
     for k in range(n_obstacles):
         o = obstacles[k]
         if o[0] == 0.0:
-            _paint_box(out, cx, cy, cos_v, sin_v, res, o[1], o[2], o[3], o[4], o[5], OBJECT)
+            paint_box(out, cx, cy, cos_v, sin_v, res, o[1], o[2], o[3], o[4], o[5], OBJECT)
         else:
-            _paint_disc(out, cx, cy, cos_v, sin_v, res, o[1], o[2], o[4], OBJECT)
+            paint_disc(out, cx, cy, cos_v, sin_v, res, o[1], o[2], o[4], OBJECT)
     for k in range(peds.shape[0]):
         if peds[k, 2] > 0.0:
-            _paint_disc(out, cx, cy, cos_v, sin_v, res, peds[k, 0], peds[k, 1], peds[k, 2], PEDESTRIAN)
+            paint_disc(out, cx, cy, cos_v, sin_v, res, peds[k, 0], peds[k, 1], peds[k, 2], PEDESTRIAN)
     if draw_agents:
-        _paint_disc(out, cx, cy, cos_v, sin_v, res, handler[0], handler[1], handler[2], HANDLER)
-        _paint_box(out, cx, cy, cos_v, sin_v, res, pose[0], pose[1], pose[2], half_length, half_width, ROBOT)
+        paint_disc(out, cx, cy, cos_v, sin_v, res, handler[0], handler[1], handler[2], HANDLER)
+        paint_box(out, cx, cy, cos_v, sin_v, res, pose[0], pose[1], pose[2], half_length, half_width, ROBOT)
 
 
 @njit(cache=True, inline="always")
