@@ -23,7 +23,7 @@ from pathlib import Path as FsPath
 import numpy as np
 from numba import njit
 
-from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, integrate_twist
+from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, handle_to_handler_body, integrate_twist
 from milo.rates import RATES
 from milo.sim import kernels
 from milo.sim.backends import get_backend
@@ -31,7 +31,7 @@ from milo.sim.generate import WorldGenConfig, generate_world
 from milo.sim.noise import gap_bank
 from milo.sim.rewards import COLLISION_TERMS, RewardConfig, reward_terms, weigh
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewport, metres_per_px
-from milo.world.model import PedestrianTrack, World
+from milo.world.model import Obstacle, PedestrianTrack, World
 from milo.world.raster import MAP_RES_M, draw_paths, rasterize
 from milo.world.scenario import check_world, load_scenario
 
@@ -104,6 +104,17 @@ def _pedestrian_positions(t_s, times, xy, lengths, radii, out):
             out[e, k, 0] = xy[e, k, j - 1, 0] + a * (xy[e, k, j, 0] - xy[e, k, j - 1, 0])
             out[e, k, 1] = xy[e, k, j - 1, 1] + a * (xy[e, k, j, 1] - xy[e, k, j - 1, 1])
             out[e, k, 2] = radii[e, k]
+
+
+def obstacle_rows(obstacles: tuple[Obstacle, ...]) -> np.ndarray:
+    """(O, 6) kernel rows (kind, cx, cy, yaw, a, b) of obstacles; see ``milo.sim.kernels``."""
+    rows = np.zeros((len(obstacles), 6))
+    for k, o in enumerate(obstacles):
+        if o.shape == "box":
+            rows[k] = (0.0, o.center[0], o.center[1], o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1])
+        else:
+            rows[k] = (1.0, o.center[0], o.center[1], 0.0, o.radius_m, o.radius_m)
+    return rows
 
 
 def _grow(a: np.ndarray, axis: int, size: int) -> np.ndarray:
@@ -203,9 +214,7 @@ class BatchedGuideDogEnv:
                 else rng.uniform(*cfg.handler_offset_range_rad)
             elev = spec.elevation_rad if spec.elevation_rad is not None \
                 else rng.uniform(*cfg.handler_elevation_range_rad)
-            reach = length * math.cos(elev)
-            xy = np.array([g.handle_mount_xy_m[0] - reach * math.cos(offset),
-                           g.handle_mount_xy_m[1] + sign * reach * math.sin(offset)])
+            xy = handle_to_handler_body(sign * (math.pi - offset), elev, length, g)
             gap = math.hypot(max(abs(xy[0]) - g.half_length_m, 0.0), max(abs(xy[1]) - g.half_width_m, 0.0))
             if gap >= g.handler_radius_m + cfg.handler_clearance_m:
                 return xy
@@ -213,14 +222,10 @@ class BatchedGuideDogEnv:
                          f"(side {spec.side}, length {length} m)")
 
     def _load_world(self, e: int, world: World, rng: np.random.Generator) -> None:
-        obstacles = world.obstacles
-        self.obstacles = _grow(self.obstacles, 1, len(obstacles))
-        for k, o in enumerate(obstacles):
-            if o.shape == "box":
-                self.obstacles[e, k] = (0.0, o.center[0], o.center[1], o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1])
-            else:
-                self.obstacles[e, k] = (1.0, o.center[0], o.center[1], 0.0, o.radius_m, o.radius_m)
-        self.n_obstacles[e] = len(obstacles)
+        rows = obstacle_rows(world.obstacles)
+        self.obstacles = _grow(self.obstacles, 1, len(rows))
+        self.obstacles[e, : len(rows)] = rows
+        self.n_obstacles[e] = len(rows)
         self._load_pedestrians(e, world.pedestrians, rng)
         self.goals[e] = np.nan if world.goal is None else (*world.goal.center, world.goal.radius_m)
 
@@ -448,10 +453,7 @@ def render_world(
     """(H, W) BEV labels of one instant of ``world``, without gaps: the ground truth that the
     onboard fusion is compared against. ``handler_xy`` None leaves the handler out."""
     raster = rasterize(world)
-    obstacles = np.zeros((max(1, len(world.obstacles)), 6))
-    for k, o in enumerate(world.obstacles):
-        obstacles[k] = (0.0, *o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1]) if o.shape == "box" \
-            else (1.0, *o.center, 0.0, o.radius_m, o.radius_m)
+    obstacles = obstacle_rows(world.obstacles)
     peds = np.zeros((max(1, len(world.pedestrians)), 3))
     for k, tr in enumerate(world.pedestrians):
         p = tr.position(t_s)
