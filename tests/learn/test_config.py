@@ -54,3 +54,15 @@ def test_training_reward_overrides_reach_the_simulator() -> None:
     for bad in (("coll_off=-1",), ("vel",), ("vel=fast",)):
         with pytest.raises(ValueError, match="reward_coeffs"):
             TrainConfig(reward_coeffs=bad)
+
+
+def test_training_ends_episodes_at_serious_contacts_only() -> None:
+    from milo.learn.train import _make_runner
+    from milo.sim import COLLISION_TERMS, SERIOUS_COLLISIONS
+
+    runner = _make_runner(TrainConfig(num_envs=2, num_steps_per_env=4, num_mini_batches=1), None, env_seed=0)
+    assert set(runner.env.env.cfg.terminate_on) == {COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS}
+    assert not any(name.startswith("coll_off") for name in runner.env.env.cfg.terminate_on)
+    off = _make_runner(TrainConfig(num_envs=2, num_steps_per_env=4, num_mini_batches=1,
+                                   terminate_on_collision=False), None, env_seed=0)
+    assert off.env.env.cfg.terminate_on == ()

@@ -82,6 +82,54 @@ def test_goal_terminates_only_when_asked(straight_world):
         assert bool(terminated[0]) == end_at_goal
 
 
+def test_generated_spawns_are_clear_of_walls_obstacles_and_pedestrians():
+    from milo.sim import SERIOUS_COLLISIONS
+
+    env = make_vec_env(64, seed=5, obs_size_px=40)
+    env.reset()
+    for _ in range(3):
+        collisions, _ = env.reward_features()
+        assert not collisions[:, list(SERIOUS_COLLISIONS)].any()
+        for e in range(env.num_envs):
+            env._reset_env(e)
+        env._update_agents()
+
+
+def test_spawn_clearance_covers_the_first_step():
+    """Walking straight for one step from any spawn touches nothing (0.15 m margin)."""
+    from milo.sim import SERIOUS_COLLISIONS
+
+    env = make_vec_env(64, seed=9, obs_size_px=40)
+    env.reset()
+    _, _, _, _, info = env.step(np.zeros((64, 3), np.float32))
+    assert not info["collisions"][:, list(SERIOUS_COLLISIONS)].any()
+
+
+def test_terminate_on_ends_the_episode_at_a_contact_only_when_asked(straight_world):
+    from milo.sim import SimConfig
+    from milo.world.model import Obstacle
+
+    box = Obstacle(shape="box", center=(5.0, 0.0), size_m=(0.6, 0.6), height_m=1.0)
+    world = straight_world(obstacles=(box,))
+    for terminate_on in ((), ("coll_obst_robot",)):
+        env = make_vec_env(1, scenario=world, config=SimConfig(gap_prob=0.0, terminate_on=terminate_on))
+        env.reset()
+        for _ in range(40):
+            _, _, terminated, _, info = env.step(np.zeros((1, 3), np.float32))
+            if info["collisions"][0, 2]:
+                break
+        else:
+            pytest.fail("the robot never reached the box")
+        assert bool(terminated[0]) == bool(terminate_on) == bool(info["crashed"][0])
+
+
+def test_terminate_on_rejects_unknown_terms():
+    from milo.sim import SimConfig
+
+    with pytest.raises(ValueError, match="coll_tree_robot"):
+        SimConfig(terminate_on=("coll_tree_robot",))
+
+
 def test_returned_observation_survives_the_next_step():
     env = make_vec_env(2, seed=0)
     _obs, _ = env.reset()

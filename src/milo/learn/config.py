@@ -73,6 +73,12 @@ class TrainConfig:
     reward_coeffs: tuple[str, ...] = ("coll_off_robot=-1.0", "coll_off_handler=-0.5")
     """``term=coefficient`` overrides of the simulator's reward coefficients, for training only
     (term names as in ``milo.sim.TERMS``); see the module docstring for why off-road."""
+    terminate_on_collision: bool = True
+    """End a training episode at the first wall, obstacle or pedestrian contact of robot or
+    handler (``SimConfig.terminate_on``). In the paper's simulator bodies pass through obstacles
+    and the episode goes on, so a contact step still earned about +2.9 (speed and outer zone)
+    against -2 to -4: collisions were cheap, and a first run's collision-free share stayed at
+    9-19 % for 988 iterations. Ending the episode costs the contact the whole future return."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel

@@ -14,9 +14,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from milo.learn.rsl_env import SERIOUS_COLLISIONS
 from milo.sim.env import make_vec_env
-from milo.sim.rewards import COLLISION_TERMS
+from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 
 HELDOUT_SEED = 1_000_003
 """Root seed of the held-out worlds; training seeds envs with the run's ``seed`` (small

@@ -21,13 +21,9 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from milo.sim.env import ACTION_DIM, BatchedGuideDogEnv
-from milo.sim.rewards import COLLISION_TERMS
+from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 
 OBS_GROUP = "bev"
-
-SERIOUS_COLLISIONS: tuple[int, ...] = tuple(k for k, n in enumerate(COLLISION_TERMS) if not n.startswith("coll_off"))
-"""Columns of the wall, obstacle and pedestrian collisions of robot and handler (off-road is not
-one: it is a soft -0.1 penalty in the paper and not part of "collision-free")."""
 
 
 class RslGuideDogEnv(VecEnv):

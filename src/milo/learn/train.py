@@ -36,7 +36,7 @@ from milo.learn.config import TrainConfig
 from milo.learn.figures import plot_training
 from milo.learn.network import BevPolicy, bev_policy_from_actor, export_onnx, export_torchscript
 from milo.nav.policy import PolicyMetadata, expected_metadata
-from milo.sim.rewards import RewardConfig
+from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS, RewardConfig
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -105,6 +105,11 @@ def training_rewards(config: TrainConfig) -> RewardConfig:
     return dataclasses.replace(base, coeffs={**base.coeffs, **config.reward_overrides()})
 
 
+def training_terminations(config: TrainConfig) -> tuple[str, ...]:
+    """Collision terms that end a training episode."""
+    return tuple(COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS) if config.terminate_on_collision else ()
+
+
 def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> Any:
     from rsl_rl.runners import OnPolicyRunner
 
@@ -125,7 +130,8 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
             os.replace(tmp, path)
 
     env = RslGuideDogEnv(make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
-                                      obs_size_px=config.obs_size_px, rewards=training_rewards(config)))
+                                      obs_size_px=config.obs_size_px, rewards=training_rewards(config),
+                                      terminate_on=training_terminations(config)))
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both model summaries
         return MiloRunner(env, config.rsl_rl_cfg(), log_dir=None if run_dir is None else str(run_dir), device="cpu")
 

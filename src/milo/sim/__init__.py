@@ -19,7 +19,8 @@ _EXPORTS = {
     "BatchedGuideDogEnv": "milo.sim.env", "ScenarioVariation": "milo.sim.env", "SimConfig": "milo.sim.env",
     "make_vec_env": "milo.sim.env", "render_world": "milo.sim.env",
     "WorldGenConfig": "milo.sim.generate", "generate_world": "milo.sim.generate",
-    "COLLISION_TERMS": "milo.sim.rewards", "TERMS": "milo.sim.rewards", "RewardConfig": "milo.sim.rewards",
+    "COLLISION_TERMS": "milo.sim.rewards", "SERIOUS_COLLISIONS": "milo.sim.rewards", "TERMS": "milo.sim.rewards",
+    "RewardConfig": "milo.sim.rewards",
 }
 
 __all__ = ["ENV_ID", *_EXPORTS]

@@ -29,7 +29,7 @@ from milo.sim import kernels
 from milo.sim.backends import get_backend
 from milo.sim.generate import WorldGenConfig, generate_world
 from milo.sim.noise import gap_bank
-from milo.sim.rewards import COLLISION_TERMS, RewardConfig, reward_terms, weigh
+from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS, RewardConfig, reward_terms, weigh
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewport, metres_per_px
 from milo.world.model import Obstacle, PedestrianTrack, World
 from milo.world.raster import MAP_RES_M, draw_paths, rasterize
@@ -76,6 +76,19 @@ class SimConfig:
     handler_elevation_range_rad: tuple[float, float] = (0.35, 0.8)
     handler_clearance_m: float = 0.05
     """Minimum gap between the handler's circle and the robot's footprint when sampling."""
+    spawn_tries: int = 30
+    """Handle set-ups tried per generated world for a spawn where neither robot nor handler
+    touches a wall, an obstacle or a pedestrian; when none fits, the world is redrawn (a handler
+    standing inside a wall at step 0 is a collision no policy can avoid; before this check it
+    was 12 % of generated episodes)."""
+    spawn_clearance_m: float = 0.15
+    """The spawn check grows the robot's footprint and the handler's circle by this much, so the
+    first step (0.23 m at the default speed) does not start inside a contact either (with 0 m,
+    2.8 % of episodes still collided at step 1)."""
+    terminate_on: tuple[str, ...] = ()
+    """Collision terms (names in ``milo.sim.COLLISION_TERMS``) that end an episode
+    (``terminated``). Empty by default, as in the paper: contacts are penalties and the episode
+    goes on. Training ends episodes at serious contacts (``milo.learn.TrainConfig``)."""
     world: WorldGenConfig = field(default_factory=WorldGenConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
     limits: VelocityLimits = LIMITS
@@ -83,6 +96,13 @@ class SimConfig:
     variation: ScenarioVariation = field(default_factory=ScenarioVariation)
     backend: str = "numba-cpu"
     """Kernel backend (``milo.sim.backends``)."""
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.terminate_on) - set(COLLISION_TERMS))
+        if unknown:
+            raise ValueError(f"terminate_on: unknown collision terms {unknown}; expected names in {COLLISION_TERMS}")
+        if self.spawn_tries < 1:
+            raise ValueError(f"spawn_tries must be at least 1, got {self.spawn_tries}")
 
 
 @njit(cache=True)
@@ -172,6 +192,7 @@ class BatchedGuideDogEnv:
             self.max_steps = self.cfg.episode_steps
             ex = (0.0, 0.0, self.cfg.world.size_m, self.cfg.world.size_m)
         self.env_grid = np.arange(num_envs, dtype=np.int64)
+        self._terminate_cols = [COLLISION_TERMS.index(name) for name in self.cfg.terminate_on]
         self._extent = np.array(ex, dtype=np.float64)
         self._gaps = gap_bank()
         n = num_envs
@@ -206,6 +227,8 @@ class BatchedGuideDogEnv:
         self._rngs = [np.random.default_rng(c) for c in children]
 
     def _sample_handler(self, rng: np.random.Generator, world: World) -> np.ndarray:
+        """Handler position in the body frame: the world's handle set-up, with the angles the
+        world leaves open drawn at random, clear of the robot's footprint."""
         g, spec, cfg = self.cfg.geometry, world.handler, self.cfg
         length = spec.handle_length_m if self.scenario is not None else rng.uniform(*g.handle_length_range_m)
         sign = -1.0 if spec.side == "right" else 1.0
@@ -249,29 +272,58 @@ class BatchedGuideDogEnv:
             self.ped_len[e, j] = m
             self.ped_radius[e, j] = tr.radius_m
 
+    def _spawn_collides(self, e: int) -> bool:
+        """Whether robot or handler of env ``e`` touches a wall, obstacle or pedestrian now."""
+        s = slice(e, e + 1)
+        c, si = math.cos(self.poses[e, 2]), math.sin(self.poses[e, 2])
+        hx, hy = self.handler_body[e]
+        handler = np.array([[self.poses[e, 0] + c * hx - si * hy, self.poses[e, 1] + si * hx + c * hy,
+                             self.cfg.geometry.handler_radius_m + self.cfg.spawn_clearance_m]])
+        peds = np.zeros_like(self.peds[s])
+        _pedestrian_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s], peds)
+        flags = np.zeros((1, 8), dtype=np.uint8)
+        grow = self.cfg.spawn_clearance_m
+        patch_px = int(math.ceil(2.0 * (0.5 * math.hypot(hx, hy) + math.hypot(*self._half) + grow + 0.1)
+                                 / self.cfg.reward_patch_res_m))
+        self._kernels.reward_features(
+            flags, np.zeros((1, 2)), patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
+            self.cfg.map_res_m, self.env_grid[s], self.poses[s], self.obstacles[s], self.n_obstacles[s], peds,
+            handler, self._half[0] + grow, self._half[1] + grow, self.cfg.rewards.inner_radius_m,
+            self.cfg.rewards.outer_radius_m,
+        )
+        return bool(flags[0, list(SERIOUS_COLLISIONS)].any())
+
     def _reset_env(self, e: int) -> None:
         rng = self._rngs[e]
+        self.t_s[e] = 0.0
         if self.scenario is None:
-            world = generate_world(rng, self.cfg.world)
+            while True:
+                world = generate_world(rng, self.cfg.world)
+                self.grids[e].fill(0)
+                draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
+                self._load_world(e, world, rng)
+                self.poses[e] = world.start
+                for _ in range(self.cfg.spawn_tries):
+                    self.handler_body[e] = self._sample_handler(rng, world)
+                    if not self._spawn_collides(e):
+                        break
+                else:
+                    continue
+                break
             if len(self.worlds) < self.num_envs:
                 self.worlds.append(world)
             else:
                 self.worlds[e] = world
-            self.grids[e].fill(0)
-            draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
-            start = np.array(world.start)
             self.speed_mps[e] = self.cfg.limits.target_forward_mps
         else:
             world = self.scenario
             v = self.cfg.variation
-            start = np.array(world.start) + np.array([*rng.uniform(-v.start_xy_m, v.start_xy_m, 2),
-                                                      rng.uniform(-v.start_yaw_rad, v.start_yaw_rad)])
+            self.poses[e] = np.array(world.start) + np.array([*rng.uniform(-v.start_xy_m, v.start_xy_m, 2),
+                                                              rng.uniform(-v.start_yaw_rad, v.start_yaw_rad)])
             self.speed_mps[e] = world.speed_mps
             self.grids[e] = self._base_grid
-        self._load_world(e, world, rng)
-        self.poses[e] = start
-        self.handler_body[e] = self._sample_handler(rng, world)
-        self.t_s[e] = 0.0
+            self._load_world(e, world, rng)
+            self.handler_body[e] = self._sample_handler(rng, world)
         self.steps[e] = 0
         self.has_prev[e] = False
         self.prev_actions[e] = 0.0
@@ -395,7 +447,8 @@ class BatchedGuideDogEnv:
         outside = (self.poses[:, 0] < x0) | (self.poses[:, 0] > x1) | (self.poses[:, 1] < y0) | (self.poses[:, 1] > y1)
         goal_d = np.hypot(self.poses[:, 0] - self.goals[:, 0], self.poses[:, 1] - self.goals[:, 1])
         at_goal = np.nan_to_num(goal_d, nan=np.inf) <= np.nan_to_num(self.goals[:, 2], nan=-1.0)
-        terminated = outside | (at_goal & self.cfg.end_at_goal)
+        crashed = collisions[:, self._terminate_cols].any(axis=1)
+        terminated = outside | (at_goal & self.cfg.end_at_goal) | crashed
         truncated = (self.steps >= self.max_steps) & ~terminated
         info = {
             "reward_terms": weighted,
@@ -403,6 +456,7 @@ class BatchedGuideDogEnv:
             "collisions": collisions.astype(bool),
             "goal_reached": at_goal,
             "left_map": outside,
+            "crashed": crashed,
             "pose": self.poses.copy(),
             "handler_xy": self.handlers[:, :2].copy(),
             "t_s": self.t_s.copy(),

@@ -24,6 +24,11 @@ COLLISION_TERMS: tuple[str, ...] = (
 )
 """Names of the 8 binary collision terms, in the column order of the collision flags."""
 
+SERIOUS_COLLISIONS: tuple[int, ...] = tuple(k for k, n in enumerate(COLLISION_TERMS) if not n.startswith("coll_off"))
+"""Columns of the wall, obstacle and pedestrian collisions of robot and handler: the contacts
+that make an episode fail ("collision-free" excludes off-road, which the paper scores as a soft
+-0.1 penalty)."""
+
 TERMS: tuple[str, ...] = (*COLLISION_TERMS, "vel", "lat", "yaw", "jerk", "inner_danger", "outer_danger")
 """All 14 reward terms."""
 
