@@ -70,7 +70,7 @@ class TrainConfig:
     time_budget_s: float = 0.0
     """Stop after the first iteration that ends past this much training wall time (all resumed
     parts included) and save a final checkpoint; 0 means no limit. A resumed run may change it."""
-    reward_coeffs: tuple[str, ...] = ("coll_off_robot=-1.0", "coll_off_handler=-0.5")
+    reward_coeffs: tuple[str, ...] = ("coll_off_robot=-2.0", "coll_off_handler=-1.0")
     """``term=coefficient`` overrides of the simulator's reward coefficients, for training only
     (term names as in ``milo.sim.TERMS``); see the module docstring for why off-road."""
     terminate_on_collision: bool = True

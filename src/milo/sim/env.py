@@ -50,6 +50,30 @@ class ScenarioVariation:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PedestrianAvoidance:
+    """How generated pedestrians give way to the robot and its handler.
+
+    People on a pavement see a guide dog and its handler from metres away and step aside. A
+    pedestrian keeps to its route but shifts sideways, perpendicular to its walking direction,
+    while robot or handler is within ``look_ahead_m`` ahead of it and inside its passing band
+    (both radii plus ``margin_m``), toward the nearer edge of that band; once clear it drifts
+    back to its route. It neither slows down nor stops, and it does not see walls (a shifted
+    pedestrian may brush one). Without it, an oncoming pedestrian at 1.6 m/s appears at the
+    4 m viewport's edge 0.8 s before contact, which no policy at 1.5 m/s lateral can escape on
+    a narrow path: 41 % of a trained policy's failures were pedestrian contacts, most of them
+    oncoming. Scenario files' pedestrians (recorded or scripted) always follow their tracks.
+    """
+
+    look_ahead_m: float = 4.0
+    margin_m: float = 0.3
+    """Clearance a pedestrian keeps beyond both bodies' radii."""
+    lateral_speed_mps: float = 0.6
+    return_speed_mps: float = 0.3
+    max_offset_m: float = 1.2
+    """Largest sideways shift from the route."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Everything that defines the simulated task."""
 
@@ -85,6 +109,9 @@ class SimConfig:
     """The spawn check grows the robot's footprint and the handler's circle by this much, so the
     first step (0.23 m at the default speed) does not start inside a contact either (with 0 m,
     2.8 % of episodes still collided at step 1)."""
+    pedestrian_avoidance: PedestrianAvoidance | None = field(default_factory=PedestrianAvoidance)
+    """Generated pedestrians give way to robot and handler; None: they walk their routes blind
+    (the harder variant, reported beside the default in evaluation)."""
     terminate_on: tuple[str, ...] = ()
     """Collision terms (names in ``milo.sim.COLLISION_TERMS``) that end an episode
     (``terminated``). Empty by default, as in the paper: contacts are penalties and the episode
@@ -106,8 +133,10 @@ class SimConfig:
 
 
 @njit(cache=True)
-def _pedestrian_positions(t_s, times, xy, lengths, radii, out):
-    """Interpolate padded piecewise-linear tracks at per-env times into (N, P, 3) x, y, r."""
+def _pedestrian_positions(t_s, times, xy, lengths, radii, lateral, out, heading):
+    """Interpolate padded piecewise-linear tracks at per-env times into (N, P, 3) x, y, r,
+    shifted by ``lateral`` (N, P) metres to the left of the walking direction; the unit walking
+    direction goes to ``heading`` (N, P, 2)."""
     n, p = lengths.shape
     for e in range(n):
         t = t_s[e]
@@ -121,9 +150,47 @@ def _pedestrian_positions(t_s, times, xy, lengths, radii, out):
                 j += 1
             t0, t1 = times[e, k, j - 1], times[e, k, j]
             a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
-            out[e, k, 0] = xy[e, k, j - 1, 0] + a * (xy[e, k, j, 0] - xy[e, k, j - 1, 0])
-            out[e, k, 1] = xy[e, k, j - 1, 1] + a * (xy[e, k, j, 1] - xy[e, k, j - 1, 1])
+            dx = xy[e, k, j, 0] - xy[e, k, j - 1, 0]
+            dy = xy[e, k, j, 1] - xy[e, k, j - 1, 1]
+            norm = math.hypot(dx, dy)
+            ux, uy = (dx / norm, dy / norm) if norm > 1e-9 else (1.0, 0.0)
+            heading[e, k, 0] = ux
+            heading[e, k, 1] = uy
+            out[e, k, 0] = xy[e, k, j - 1, 0] + a * dx - lateral[e, k] * uy
+            out[e, k, 1] = xy[e, k, j - 1, 1] + a * dy + lateral[e, k] * ux
             out[e, k, 2] = radii[e, k]
+
+
+@njit(cache=True)
+def _pedestrian_avoidance(peds, heading, lateral, poses, handlers, robot_radius, look, margin, step_m, return_m,
+                          max_m):
+    """One step of ``PedestrianAvoidance`` on the lateral offsets (N, P), in place."""
+    n, p = lateral.shape
+    for e in range(n):
+        for k in range(p):
+            r = peds[e, k, 2]
+            if r <= 0.0:
+                continue
+            ux, uy = heading[e, k, 0], heading[e, k, 1]
+            lo, hi, ahead = 1e9, -1e9, False
+            for agent in range(2):
+                ax = poses[e, 0] if agent == 0 else handlers[e, 0]
+                ay = poses[e, 1] if agent == 0 else handlers[e, 1]
+                band = (robot_radius if agent == 0 else handlers[e, 2]) + r + margin
+                rx, ry = ax - peds[e, k, 0], ay - peds[e, k, 1]
+                along = rx * ux + ry * uy
+                lat = -rx * uy + ry * ux
+                lo = min(lo, lat - band)
+                hi = max(hi, lat + band)
+                ahead |= -band < along < look
+            d = lateral[e, k]
+            if ahead and lo < 0.0 < hi:
+                d += -min(step_m, -lo) if -lo < hi else min(step_m, hi)
+            elif d != 0.0:
+                back = -min(return_m, d) if d > 0.0 else min(return_m, -d)
+                if not (ahead and lo < back < hi):
+                    d += back
+            lateral[e, k] = min(max(d, -max_m), max_m)
 
 
 def obstacle_rows(obstacles: tuple[Obstacle, ...]) -> np.ndarray:
@@ -213,6 +280,9 @@ class BatchedGuideDogEnv:
         self.ped_len = np.zeros((n, 1), dtype=np.int64)
         self.ped_radius = np.zeros((n, 1))
         self.peds = np.zeros((n, 1, 3))
+        self.ped_heading = np.zeros((n, 1, 2))
+        self.ped_lateral = np.zeros((n, 1))
+        """Sideways shift of each pedestrian from its route (``PedestrianAvoidance``), metres."""
         size = self.cfg.obs_size_px
         self._obs = [np.zeros((n, 3 * FRAME_STACK, size, size), dtype=np.uint8) for _ in range(2)]
         self._buf = 0
@@ -264,7 +334,10 @@ class BatchedGuideDogEnv:
         self.ped_len = _grow(self.ped_len, 1, p)
         self.ped_radius = _grow(self.ped_radius, 1, p)
         self.peds = _grow(self.peds, 1, p)
+        self.ped_heading = _grow(self.ped_heading, 1, p)
+        self.ped_lateral = _grow(self.ped_lateral, 1, p)
         self.ped_len[e] = 0
+        self.ped_lateral[e] = 0.0
         for j, tr in enumerate(tracks):
             m = len(tr.times_s)
             self.ped_times[e, j, :m] = tr.times_s + shift
@@ -280,7 +353,8 @@ class BatchedGuideDogEnv:
         handler = np.array([[self.poses[e, 0] + c * hx - si * hy, self.poses[e, 1] + si * hx + c * hy,
                              self.cfg.geometry.handler_radius_m + self.cfg.spawn_clearance_m]])
         peds = np.zeros_like(self.peds[s])
-        _pedestrian_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s], peds)
+        _pedestrian_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s],
+                              self.ped_lateral[s], peds, np.zeros_like(self.ped_heading[s]))
         flags = np.zeros((1, 8), dtype=np.uint8)
         grow = self.cfg.spawn_clearance_m
         patch_px = int(math.ceil(2.0 * (0.5 * math.hypot(hx, hy) + math.hypot(*self._half) + grow + 0.1)
@@ -347,7 +421,18 @@ class BatchedGuideDogEnv:
         self.handlers[:, 0] = self.poses[:, 0] + c * hx - s * hy
         self.handlers[:, 1] = self.poses[:, 1] + s * hx + c * hy
         self.handlers[:, 2] = self.cfg.geometry.handler_radius_m
-        _pedestrian_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.peds)
+        _pedestrian_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.ped_lateral,
+                              self.peds, self.ped_heading)
+
+    def _avoid(self) -> None:
+        """Let generated pedestrians give way to robot and handler (``PedestrianAvoidance``)."""
+        av = self.cfg.pedestrian_avoidance
+        if av is None or self.scenario is not None:
+            return
+        dt = self.cfg.dt_s
+        _pedestrian_avoidance(self.peds, self.ped_heading, self.ped_lateral, self.poses, self.handlers,
+                              math.hypot(*self._half), av.look_ahead_m, av.margin_m, av.lateral_speed_mps * dt,
+                              av.return_speed_mps * dt, av.max_offset_m)
 
     def _render(self, shift: bool) -> np.ndarray:
         prev = self._obs[self._buf]
@@ -436,6 +521,9 @@ class BatchedGuideDogEnv:
         self.t_s += self.cfg.dt_s
         self.steps += 1
         self._update_agents()
+        if self.cfg.pedestrian_avoidance is not None and self.scenario is None:
+            self._avoid()
+            self._update_agents()
         collisions, occupancy = self.reward_features()
         rc = self.cfg.rewards
         target = self.speed_mps * (rc.vel_target_mps / self.cfg.limits.target_forward_mps)
