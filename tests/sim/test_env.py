@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -128,6 +130,51 @@ def test_terminate_on_rejects_unknown_terms():
 
     with pytest.raises(ValueError, match="coll_tree_robot"):
         SimConfig(terminate_on=("coll_tree_robot",))
+
+
+def _head_on(straight_world, gives_way: bool, avoidance: bool):
+    """Robot walking straight along a 3 m path toward a pedestrian on its centre line."""
+    from milo.sim import ScenarioVariation, SimConfig
+    from milo.sim.env import PedestrianAvoidance
+    from milo.world.pedestrians import route_track
+
+    track = route_track(np.array([[19.0, 0.05], [0.0, 0.05]]), 1.4)
+    world = straight_world(pedestrians=(dataclasses.replace(track, gives_way=gives_way),))
+    cfg = SimConfig(gap_prob=0.0, pedestrian_avoidance=PedestrianAvoidance() if avoidance else None,
+                    variation=ScenarioVariation(start_xy_m=0.0, start_yaw_rad=0.0, pedestrian_time_s=0.0))
+    env = make_vec_env(1, scenario=world, config=cfg)
+    env.reset()
+    contact, gap = False, np.inf
+    for _ in range(40):
+        _, _, _, _, info = env.step(np.zeros((1, 3), np.float32))
+        contact |= bool(info["collisions"][0, [3, 7]].any())
+        # distance from the pedestrian to the robot-handler segment (the handle must not be walked through)
+        a, b, q = env.poses[0, :2], env.handlers[0, :2], env.peds[0, 0, :2]
+        t = np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        gap = min(gap, float(np.linalg.norm(q - (a + t * (b - a)))))
+    return contact, gap, float(np.abs(env.ped_lateral).max())
+
+
+def test_pedestrians_that_give_way_pass_robot_and_handler_clear(straight_world):
+    contact, gap, _ = _head_on(straight_world, gives_way=True, avoidance=True)
+    assert not contact
+    assert gap > 0.5  # pedestrian radius 0.25 + handler radius 0.25: never between them or on them
+
+
+@pytest.mark.parametrize(("gives_way", "avoidance"), [(False, True), (True, False)])
+def test_blind_pedestrians_walk_their_track_into_the_robot(straight_world, gives_way, avoidance):
+    contact, _, shift = _head_on(straight_world, gives_way=gives_way, avoidance=avoidance)
+    assert contact and shift == 0.0
+
+
+def test_generated_pedestrians_give_way_unless_configured_not_to():
+    from milo.sim import WorldGenConfig, generate_world
+
+    rng = np.random.default_rng(3)
+    worlds = [generate_world(rng) for _ in range(20)]
+    assert all(p.gives_way for w in worlds for p in w.pedestrians)
+    blind = generate_world(np.random.default_rng(3), WorldGenConfig(pedestrians_give_way=False))
+    assert not any(p.gives_way for p in blind.pedestrians)
 
 
 def test_returned_observation_survives_the_next_step():

@@ -39,7 +39,7 @@ obstacles:
   - {shape: box, center: [6.0, 0.5], size_m: [0.5, 0.5], yaw_rad: 0.3}
   - {shape: cylinder, center: [8.0, -0.5], radius_m: 0.3}
 pedestrians:
-  - {route: [[10, 0.3], [0, 0.3]], speed_mps: 1.25, start_s: 2.0}
+  - {route: [[10, 0.3], [0, 0.3]], speed_mps: 1.25, start_s: 2.0, gives_way: true}
   - {trajectory: pedestrians/biwi_eth.txt, id: 4, offset: [2.0, -1.0], rotate_rad: 0.5}
 handler: {side: left, handle_length_m: 1.1}
 speed_mps: 1.2
@@ -50,6 +50,7 @@ dpad: [{t_s: 4.0, button: right}, {t_s: 1.0, button: up}]
     assert [o.shape for o in w.obstacles] == ["box", "cylinder"]
     route, real = w.pedestrians
     assert route.times_s[0] == 2.0 and route.times_s[-1] == pytest.approx(2.0 + 10.0 / 1.25)
+    assert route.gives_way and not real.gives_way
     assert np.allclose(real.xy[0], [2.0, -1.0]) and real.times_s[0] == 0.0
     assert w.handler.side == "left" and w.speed_mps == 1.2
     assert [e.button for e in w.dpad] == ["up", "right"]  # sorted by time
@@ -82,6 +83,8 @@ def test_eth_trajectory_timing_and_rotation():
     ("pedestrians: [{route: [[0, 0], [1, 1]]}]", "pedestrians[0].speed_mps", "finite number"),
     ("pedestrians: [{trajectory: nowhere.txt, id: 1}]", "pedestrians[0].trajectory", "a file"),
     ("pedestrians: [{trajectory: pedestrians/biwi_eth.txt, id: 99999}]", "pedestrians[0].id", "present"),
+    ("pedestrians: [{route: [[0, 0], [1, 1]], speed_mps: 1, gives_way: maybe}]", "pedestrians[0].gives_way",
+     "true or false"),
     ("dpad: [{t_s: 1.0, button: jump}]", "dpad[0].button", "one of"),
     ("start: [1.0, 5.0, 0.0]", "start", "off the walkable ground"),
     ("goal: {center: [30.0, 30.0]}", "goal", "no walkable route"),

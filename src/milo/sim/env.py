@@ -61,7 +61,8 @@ class PedestrianAvoidance:
     pedestrian may brush one). Without it, an oncoming pedestrian at 1.6 m/s appears at the
     4 m viewport's edge 0.8 s before contact, which no policy at 1.5 m/s lateral can escape on
     a narrow path: 41 % of a trained policy's failures were pedestrian contacts, most of them
-    oncoming. Scenario files' pedestrians (recorded or scripted) always follow their tracks.
+    oncoming. Applies to tracks with ``gives_way`` (all generated pedestrians; scenario files
+    choose per pedestrian, default no).
     """
 
     look_ahead_m: float = 4.0
@@ -110,7 +111,7 @@ class SimConfig:
     first step (0.23 m at the default speed) does not start inside a contact either (with 0 m,
     2.8 % of episodes still collided at step 1)."""
     pedestrian_avoidance: PedestrianAvoidance | None = field(default_factory=PedestrianAvoidance)
-    """Generated pedestrians give way to robot and handler; None: they walk their routes blind
+    """How pedestrians with ``gives_way`` step aside; None: every pedestrian walks its track blind
     (the harder variant, reported beside the default in evaluation)."""
     terminate_on: tuple[str, ...] = ()
     """Collision terms (names in ``milo.sim.COLLISION_TERMS``) that end an episode
@@ -162,14 +163,15 @@ def _pedestrian_positions(t_s, times, xy, lengths, radii, lateral, out, heading)
 
 
 @njit(cache=True)
-def _pedestrian_avoidance(peds, heading, lateral, poses, handlers, robot_radius, look, margin, step_m, return_m,
-                          max_m):
-    """One step of ``PedestrianAvoidance`` on the lateral offsets (N, P), in place."""
+def _pedestrian_avoidance(peds, heading, lateral, gives_way, poses, handlers, robot_radius, look, margin, step_m,
+                          return_m, max_m):
+    """One step of ``PedestrianAvoidance`` on the lateral offsets (N, P) of the pedestrians that
+    give way, in place."""
     n, p = lateral.shape
     for e in range(n):
         for k in range(p):
             r = peds[e, k, 2]
-            if r <= 0.0:
+            if r <= 0.0 or not gives_way[e, k]:
                 continue
             ux, uy = heading[e, k, 0], heading[e, k, 1]
             lo, hi, ahead = 1e9, -1e9, False
@@ -283,6 +285,7 @@ class BatchedGuideDogEnv:
         self.ped_heading = np.zeros((n, 1, 2))
         self.ped_lateral = np.zeros((n, 1))
         """Sideways shift of each pedestrian from its route (``PedestrianAvoidance``), metres."""
+        self.ped_gives_way = np.zeros((n, 1), dtype=bool)
         size = self.cfg.obs_size_px
         self._obs = [np.zeros((n, 3 * FRAME_STACK, size, size), dtype=np.uint8) for _ in range(2)]
         self._buf = 0
@@ -336,14 +339,17 @@ class BatchedGuideDogEnv:
         self.peds = _grow(self.peds, 1, p)
         self.ped_heading = _grow(self.ped_heading, 1, p)
         self.ped_lateral = _grow(self.ped_lateral, 1, p)
+        self.ped_gives_way = _grow(self.ped_gives_way, 1, p)
         self.ped_len[e] = 0
         self.ped_lateral[e] = 0.0
+        self.ped_gives_way[e] = False
         for j, tr in enumerate(tracks):
             m = len(tr.times_s)
             self.ped_times[e, j, :m] = tr.times_s + shift
             self.ped_xy[e, j, :m] = tr.xy
             self.ped_len[e, j] = m
             self.ped_radius[e, j] = tr.radius_m
+            self.ped_gives_way[e, j] = tr.gives_way
 
     def _spawn_collides(self, e: int) -> bool:
         """Whether robot or handler of env ``e`` touches a wall, obstacle or pedestrian now."""
@@ -427,12 +433,12 @@ class BatchedGuideDogEnv:
     def _avoid(self) -> None:
         """Let generated pedestrians give way to robot and handler (``PedestrianAvoidance``)."""
         av = self.cfg.pedestrian_avoidance
-        if av is None or self.scenario is not None:
+        if av is None:
             return
         dt = self.cfg.dt_s
-        _pedestrian_avoidance(self.peds, self.ped_heading, self.ped_lateral, self.poses, self.handlers,
-                              math.hypot(*self._half), av.look_ahead_m, av.margin_m, av.lateral_speed_mps * dt,
-                              av.return_speed_mps * dt, av.max_offset_m)
+        _pedestrian_avoidance(self.peds, self.ped_heading, self.ped_lateral, self.ped_gives_way, self.poses,
+                              self.handlers, math.hypot(*self._half), av.look_ahead_m, av.margin_m,
+                              av.lateral_speed_mps * dt, av.return_speed_mps * dt, av.max_offset_m)
 
     def _render(self, shift: bool) -> np.ndarray:
         prev = self._obs[self._buf]
@@ -521,7 +527,7 @@ class BatchedGuideDogEnv:
         self.t_s += self.cfg.dt_s
         self.steps += 1
         self._update_agents()
-        if self.cfg.pedestrian_avoidance is not None and self.scenario is None:
+        if self.cfg.pedestrian_avoidance is not None and self.ped_gives_way.any():
             self._avoid()
             self._update_agents()
         collisions, occupancy = self.reward_features()

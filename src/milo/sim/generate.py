@@ -5,6 +5,7 @@ Every random choice draws from the generator it is handed, so one seed gives one
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,6 +37,8 @@ class WorldGenConfig:
     pedestrian_count_range: tuple[int, int] = (0, 3)
     pedestrian_speed_range_mps: tuple[float, float] = (0.6, 1.6)
     pedestrian_radius_m: float = 0.25
+    pedestrians_give_way: bool = True
+    """Generated pedestrians step aside for robot and handler (``PedestrianTrack.gives_way``)."""
     overtaking_prob: float = 0.35
     """Share of pedestrians on the robot's road that come from behind (faster than the robot)."""
     spawn_edge_range_m: tuple[float, float] = (1.5, 4.0)
@@ -183,7 +186,8 @@ def _pedestrians(
             s0 = s_robot + rng.uniform(5.0, 25.0) if on_robot_road else rng.uniform(0.0, s[-1])
             route = offset_line[: max(2, int(np.searchsorted(s, min(s0, s[-1]))) + 1)][::-1]
         if len(route) >= 2:
-            out.append(route_track(route, speed, 0.0, cfg.pedestrian_radius_m))
+            track = route_track(route, speed, 0.0, cfg.pedestrian_radius_m)
+            out.append(dataclasses.replace(track, gives_way=cfg.pedestrians_give_way))
     return tuple(out)
 
 

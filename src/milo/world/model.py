@@ -99,6 +99,9 @@ class PedestrianTrack:
     """(K, 2) positions."""
     radius_m: float = 0.25
     height_m: float = 1.7
+    gives_way: bool = False
+    """Steps aside for the robot and its handler (``milo.sim.env.PedestrianAvoidance``) instead of
+    walking the track blind; generated pedestrians do, scenario files choose per pedestrian."""
 
     def position(self, t_s: float) -> np.ndarray | None:
         """Position at ``t_s``, or ``None`` when the pedestrian is not present."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path as FsPath
 from typing import Any
@@ -116,7 +117,14 @@ def _obstacle(d: Any, key: str, r: _Reader) -> Obstacle:
 
 def _pedestrian(d: Any, key: str, r: _Reader, folder: FsPath) -> PedestrianTrack:
     d = r.mapping(d, key, {"route", "speed_mps", "start_s", "trajectory", "id", "offset", "rotate_rad",
-                           "radius_m"})
+                           "radius_m", "gives_way"})
+    gives_way = d.get("gives_way", False)
+    if not isinstance(gives_way, bool):
+        raise r.fail(f"{key}.gives_way", "true or false", gives_way)
+    return dataclasses.replace(_track(d, key, r, folder), gives_way=gives_way)
+
+
+def _track(d: dict, key: str, r: _Reader, folder: FsPath) -> PedestrianTrack:
     radius = r.number(d.get("radius_m", 0.25), f"{key}.radius_m", positive=True)
     start = r.number(d.get("start_s", 0.0), f"{key}.start_s")
     if ("route" in d) == ("trajectory" in d):
