@@ -42,3 +42,21 @@ def test_evaluate_is_deterministic_for_a_seed() -> None:
     b = evaluate(ZeroPolicy(), num_episodes=4, num_envs=2, obs_size_px=20, seed=7)
     assert a == b
     assert np.isclose(a.mean_forward_mps, 0.9)
+
+
+def test_blind_pedestrians_are_the_harder_variant() -> None:
+    give_way = evaluate(ZeroPolicy(), num_episodes=40, num_envs=20, obs_size_px=20, seed=11)
+    blind = evaluate(ZeroPolicy(), num_episodes=40, num_envs=20, obs_size_px=20, seed=11, pedestrians_give_way=False)
+    assert give_way.pedestrians_give_way and not blind.pedestrians_give_way
+    ped = ("coll_ped_robot", "coll_ped_handler")
+    assert sum(blind.collision_rates[k] for k in ped) > sum(give_way.collision_rates[k] for k in ped)
+    # walls and obstacles do not depend on how pedestrians walk
+    assert blind.collision_rates["coll_wall_robot"] == give_way.collision_rates["coll_wall_robot"]
+
+
+def test_cli_eval_only_reports_both_pedestrian_variants(tiny_export: tuple[Path, Path],
+                                                        capsys: pytest.CaptureFixture) -> None:
+    assert main(["train", "--eval-only", str(tiny_export[0]), "--eval-episodes", "3"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["give_way"]["episodes"] == 3 and out["give_way"]["pedestrians_give_way"]
+    assert not out["blind_pedestrians"]["pedestrians_give_way"]

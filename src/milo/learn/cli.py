@@ -58,6 +58,8 @@ def _run(args: argparse.Namespace) -> int:
         run_dir = Path(args.run_dir)
         if args.quality_curve:
             return _quality_curve(run_dir, args)
+        if args.eval_only is not None:
+            return _eval_only(args)
         overrides = _overrides(args)
         if args.resume:
             ckpt = latest_checkpoint(run_dir) if run_dir.is_dir() else None
@@ -86,6 +88,19 @@ def _run(args: argparse.Namespace) -> int:
         return 2
 
 
+def _eval_only(args: argparse.Namespace) -> int:
+    from milo.learn.evaluate import evaluate
+    from milo.nav.policy import load_policy
+
+    policy = load_policy(args.eval_only)
+    n = args.eval_episodes or 500
+    out = {"policy": str(args.eval_only),
+           "give_way": evaluate(policy, num_episodes=n).to_dict(),
+           "blind_pedestrians": evaluate(policy, num_episodes=n, pedestrians_give_way=False).to_dict()}
+    print(json.dumps(out, indent=2))
+    return 0
+
+
 def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
     from milo.learn.curve import plot_quality_curve, quality_curve
 
@@ -109,6 +124,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="only export CHECKPOINT to --out (no training)")
     p.add_argument("--eval-episodes", type=int, default=0,
                    help="after training, evaluate on this many held-out generated episodes")
+    p.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
+                   help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
+                        "with pedestrians giving way and walking blind")
     p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
                    help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
     p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")

@@ -2,9 +2,12 @@
 
 The full scenario evaluation is ``milo eval``; this is the quick check training needs: N
 generated episodes from a seed training never uses, rendered at the contract's 200 px, the
-policy's deterministic action, the default walking speed. An episode *succeeds* when neither
-robot nor handler touches a wall, an obstacle or a pedestrian at any step (off-road is not a
-collision: the paper scores it as a soft -0.1 penalty, and it is reported on its own).
+policy's deterministic action, the default walking speed, pedestrians giving way (the
+simulator's default; ``pedestrians_give_way=False`` is the harder variant where everyone walks
+blind). An episode *succeeds* when neither robot nor handler touches a wall, an obstacle or a
+pedestrian at any step (off-road is not a collision: the paper scores it as a soft -0.1
+penalty, and it is reported on its own). Episodes run their full 100 steps: evaluation never
+ends an episode at a contact.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class EvalResult:
     mean_steps: float
     seed: int
     obs_size_px: int
+    pedestrians_give_way: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -55,14 +59,15 @@ class EvalResult:
 
 def evaluate(
     policy: Actor, *, num_episodes: int = 500, seed: int = HELDOUT_SEED, num_envs: int = 50,
-    obs_size_px: int = 200, viewport_m: float = 4.0,
+    obs_size_px: int = 200, viewport_m: float = 4.0, pedestrians_give_way: bool = True,
 ) -> EvalResult:
     """Run ``num_episodes`` generated episodes (the first ones of each env slot, in a fixed order)."""
     if num_episodes < 1 or num_envs < 1:
         raise ValueError("num_episodes and num_envs must be positive")
     num_envs = min(num_envs, num_episodes)
     per_env = -(-num_episodes // num_envs)
-    env = make_vec_env(num_envs, seed=seed, viewport_m=viewport_m, obs_size_px=obs_size_px)
+    blind = {} if pedestrians_give_way else {"pedestrian_avoidance": None}
+    env = make_vec_env(num_envs, seed=seed, viewport_m=viewport_m, obs_size_px=obs_size_px, **blind)
     obs, _ = env.reset()
     policy.reset()
     n_terms = len(COLLISION_TERMS)
@@ -99,6 +104,7 @@ def evaluate(
         mean_steps=float(steps_f.mean()),
         seed=seed,
         obs_size_px=obs_size_px,
+        pedestrians_give_way=pedestrians_give_way,
     )
 
 

@@ -6,8 +6,8 @@ Contract (see also ``milo.spec``):
 - actions (N, 3) float32 in [-1, 1]: forward (added to the default speed), lateral and yaw,
   scaled by ``VelocityLimits``; anything outside [-1, 1] or non-finite is rejected;
 - one step = one policy period (0.25 s); an episode is ``episode_steps`` steps; ``terminated``
-  when the robot leaves the map (or reaches the goal with ``end_at_goal``), ``truncated`` at the
-  step limit;
+  when the robot leaves the map (or reaches the goal with ``end_at_goal``, or makes a contact
+  named in ``terminate_on``), ``truncated`` at the step limit;
 - autoreset (``autoreset=True``) is same-step: an env that ends is reset inside ``step`` and
   the returned observation is the first of its next episode (rsl-rl's convention);
 - returned observation arrays stay valid for one further ``step`` (double buffering), which
