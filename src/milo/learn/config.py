@@ -19,8 +19,12 @@ own defaults differ from the paper:
   paper's -0.1 the empty off-road area is the best place to walk, because nothing can be hit
   there and the outer safety zone is always clear (+1 per step, more than on any walled path),
   so leaving the path costs 0.2 per step and wins. A first run showed it: the robot's off-road
-  step share rose from 0.70 to 0.81 in 20 iterations (walking straight: 0.60). We train with
-  -1.0 (robot) and -0.5 (handler, who cannot always fit on a 1.1 m path), see ``reward_coeffs``.
+  step share rose from 0.70 to 0.81 in 20 iterations (walking straight: 0.60). Ending episodes
+  at contacts (``terminate_on_collision``) makes the empty ground more attractive still: with
+  -1.0 / -0.5 a 15-minute run's robot was off-road in 31 % of held-out steps (7.9 % without
+  termination), so we train with -2.0 (robot) and -1.0 (handler, who cannot always fit on a
+  1.1 m path), see ``reward_coeffs``. A step off-road then still pays about 0 instead of the
+  about +3 on the path, so ending the episode on purpose never pays.
 - value clipping: rsl-rl clips value updates to +-0.2 per iteration, sized for rewards scaled
   by the sim's dt; the paper's rewards are per step, so we train without it
   (``use_clipped_value_loss``).
