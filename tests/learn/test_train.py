@@ -65,3 +65,19 @@ def test_time_budget_stops_early_with_a_final_checkpoint(tmp_path: Path) -> None
     assert result.iterations == 1
     assert result.checkpoint.name == "model_0.pt"
     assert read_checkpoint(result.checkpoint)["iter"] == 0
+
+
+def test_init_from_continues_another_runs_networks_under_a_changed_config(tiny_run: Path, tmp_path: Path) -> None:
+    from milo.learn.curve import run_checkpoints
+
+    parent = tiny_run / "model_1.pt"
+    parent_wall = read_checkpoint(parent)["infos"]["wall_s"]
+    result = train(tiny(gamma=0.95, max_iterations=3, init_from=str(parent)), tmp_path / "child", progress=False)
+    assert result.checkpoint.name == "model_2.pt"
+    assert result.wall_s >= parent_wall
+    rows = [json.loads(line) for line in (tmp_path / "child" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["it"] for r in rows] == [0, 1, 2]  # the parent's history, then this run's
+    assert checkpoint_config(result.checkpoint).gamma == 0.95
+    assert [it for it, _ in run_checkpoints(tmp_path / "child")] == [0, 1, 2]
+    with pytest.raises(CheckpointError, match=r"same networks.*actor_hidden_dims"):
+        train(tiny(actor_hidden_dims=(8,), init_from=str(parent), max_iterations=3), tmp_path / "bad", progress=False)

@@ -124,6 +124,11 @@ class TrainConfig:
     """torch intra-op threads (this machine has 2 cores; 1 thread measured 1.9x slower on an idle
     machine). ``milo train`` sets ``OMP_WAIT_POLICY=PASSIVE``: with the cores shared, spinning
     OpenMP threads made an update step 4.8x slower (1071 vs 221 ms per 256-sample mini-batch)."""
+    init_from: str = ""
+    """Checkpoint of an earlier run whose networks and optimizer state start this run, under this
+    run's (possibly changed) config, e.g. a discount change after a plateau. Its iterations, env
+    steps and wall time count toward this run's: the time budget, the metrics and the reported
+    training time cover the whole chain. Empty: start from random weights."""
     checkpoint_interval_iters: int = 25
     """Write a checkpoint every this many iterations (and at the end)."""
     figure_interval_iters: int = 10

@@ -18,7 +18,7 @@ import torch
 
 from milo.learn.evaluate import HELDOUT_SEED, evaluate
 from milo.learn.network import BevPolicy
-from milo.learn.train import CHECKPOINT_RE, policy_from_checkpoint
+from milo.learn.train import CHECKPOINT_RE, checkpoint_config, policy_from_checkpoint
 
 
 class CoarseActor:
@@ -36,13 +36,29 @@ class CoarseActor:
         """Stateless."""
 
 
+def run_checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
+    """(iteration, path) of a run's checkpoints, preceded by those of the run it was initialised
+    from, up to the checkpoint it started from."""
+    found = sorted((int(m.group(1)), p) for p in run_dir.glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name)))
+    if not found:
+        return []
+    parent = checkpoint_config(found[0][1]).init_from
+    if not parent:
+        return found
+    m = CHECKPOINT_RE.search(Path(parent).name)
+    if m is None:
+        raise ValueError(f"{run_dir}: init_from {parent!r} is not a model_<iteration>.pt checkpoint")
+    return [c for c in run_checkpoints(Path(parent).parent) if c[0] <= int(m.group(1))] + found
+
+
 def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 4,
                   seed: int = HELDOUT_SEED) -> list[dict[str, Any]]:
-    """Evaluate every ``every``-th checkpoint (and the last) of ``run_dir``; rows with wall time,
-    env steps, success rate, forward speed and the 8 collision rates, also written to
+    """Evaluate every ``every``-th checkpoint (and the last) of ``run_dir`` and of the runs it
+    started from (``TrainConfig.init_from``, followed back); rows with wall time, env steps,
+    success rate, forward speed and the 8 collision rates, also written to
     ``run_dir/quality_curve.json``."""
     run_dir = Path(run_dir)
-    found = sorted((int(m.group(1)), p) for p in run_dir.glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name)))
+    found = run_checkpoints(run_dir)
     if not found:
         raise FileNotFoundError(f"{run_dir}: no checkpoints to evaluate")
     picked = found[::every] + ([found[-1]] if (len(found) - 1) % every else [])

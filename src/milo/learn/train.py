@@ -105,6 +105,12 @@ def training_rewards(config: TrainConfig) -> RewardConfig:
     return dataclasses.replace(base, coeffs={**base.coeffs, **config.reward_overrides()})
 
 
+ARCHITECTURE_FIELDS: tuple[str, ...] = ("obs_size_px", "viewport_m", "actor_hidden_dims", "critic_hidden_dims",
+                                         "share_cnn_encoder", "num_envs")
+"""Fields ``init_from`` must share with its checkpoint (network shapes and inputs; rsl-rl's
+rollout storage is sized by ``num_envs``)."""
+
+
 def training_terminations(config: TrainConfig) -> tuple[str, ...]:
     """Collision terms that end a training episode."""
     return tuple(COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS) if config.terminate_on_collision else ()
@@ -217,6 +223,16 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
         wall_before = float(data["infos"].get("wall_s", 0.0))
     elif ckpt is not None:
         raise CheckpointError(f"{run_dir}: already holds checkpoints ({ckpt.name}); pass resume or use a new folder")
+    parent = Path(config.init_from) if config.init_from and not resume else None
+    if parent is not None:
+        data = read_checkpoint(parent)
+        theirs = TrainConfig.from_dict(data["infos"]["train_config"]).to_dict()
+        clash = [f"{k}: {theirs[k]!r} -> {config.to_dict()[k]!r}" for k in ARCHITECTURE_FIELDS
+                 if theirs[k] != config.to_dict()[k]]
+        if clash:
+            raise CheckpointError(f"{parent}: init_from needs the same networks and inputs ({'; '.join(clash)})")
+        start_it = int(data["iter"]) + 1
+        wall_before = float(data["infos"].get("wall_s", 0.0))
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
 
@@ -224,10 +240,10 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
     torch.manual_seed(config.seed + 100_003 * start_it)
     runner = _make_runner(config, run_dir, env_seed=config.seed + 100_003 * start_it)
     runner.wall_s_before = wall_before
-    if resume:
-        runner.load(str(ckpt))
+    if resume or parent is not None:
+        runner.load(str(ckpt if resume else parent))
     history_path = run_dir / "metrics.jsonl"
-    history = _read_history(history_path, start_it - 1)
+    history = _read_history(parent.parent / "metrics.jsonl" if parent is not None else history_path, start_it - 1)
     history_path.write_text("".join(json.dumps(r) + "\n" for r in history))
     remaining = config.max_iterations - start_it
     if remaining <= 0:
