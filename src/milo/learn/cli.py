@@ -3,7 +3,10 @@
 Every ``TrainConfig`` field is a flag (``--num-envs 16``). With ``--resume`` the run's saved
 config is the base and only the flags given are compared against it, so
 ``milo train --run-dir runs/a --resume`` continues exactly, ``--max-iterations`` extends a run,
-and any other changed flag is refused. Heavy imports stay inside the functions.
+and any other changed flag is refused. ``--init-from CHECKPOINT`` starts a new run from another
+run's networks under a changed config (its time and steps count toward the new run's).
+``--eval-only POLICY.pt`` evaluates a policy file on held-out episodes, with pedestrians giving
+way and walking blind. Heavy imports stay inside the functions.
 """
 
 from __future__ import annotations
