@@ -60,9 +60,10 @@ class PedestrianAvoidance:
     back to its route. It neither slows down nor stops, and it does not see walls (a shifted
     pedestrian may brush one). Without it, an oncoming pedestrian at 1.6 m/s appears at the
     4 m viewport's edge 0.8 s before contact, which no policy at 1.5 m/s lateral can escape on
-    a narrow path: 41 % of a trained policy's failures were pedestrian contacts, most of them
-    oncoming. Applies to tracks with ``gives_way`` (all generated pedestrians; scenario files
-    choose per pedestrian, default no).
+    a narrow path: 41 % of a trained policy's held-out episodes first failed on a pedestrian
+    contact (milo_cnn_v1), and most of those looked at were oncoming people. Applies to tracks
+    with ``gives_way`` (all generated pedestrians; scenario files choose per pedestrian, default
+    no).
     """
 
     look_ahead_m: float = 4.0
