@@ -99,7 +99,12 @@ class TrainConfig:
     clip_param: float = 0.2
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
-    gamma: float = 0.99
+    gamma: float = 0.95
+    """Discount per 0.25 s policy step (paper 0.99). 0.99 at 4 Hz is a 25 s horizon (rsl-rl's 0.99
+    at 50 Hz is 2 s), far beyond the 2.2 s the 4 m BEV shows ahead, and the critic could not fit
+    its returns (value loss ~550). 0.95 (5 s): value loss ~50; continuing a plateaued 0.99 run
+    with it raised validation collision-free episodes from 29.5 % to 41.0 %, and from scratch it
+    reached 40.5 % in 12 min where 0.99 had 33.5 % (200 validation episodes each, seed 2000003)."""
     lam: float = 0.95
     """GAE lambda."""
     entropy_coef: float = 0.01
