@@ -18,7 +18,7 @@ import torch
 
 from milo.learn.evaluate import HELDOUT_SEED, evaluate
 from milo.learn.network import BevPolicy
-from milo.learn.train import CHECKPOINT_RE, checkpoint_config, policy_from_checkpoint
+from milo.learn.train import CHECKPOINT_RE, checkpoint_config, checkpoints, policy_from_checkpoint
 
 
 class CoarseActor:
@@ -39,7 +39,7 @@ class CoarseActor:
 def run_checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
     """(iteration, path) of a run's checkpoints, preceded by those of the run it was initialised
     from, up to the checkpoint it started from."""
-    found = sorted((int(m.group(1)), p) for p in run_dir.glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name)))
+    found = checkpoints(run_dir)
     if not found:
         return []
     parent = checkpoint_config(found[0][1]).init_from

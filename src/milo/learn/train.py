@@ -63,10 +63,15 @@ class TrainResult:
     final_metrics: dict[str, Any]
 
 
+def checkpoints(run_dir: str | Path) -> list[tuple[int, Path]]:
+    """(iteration, path) of every ``model_<it>.pt`` in ``run_dir``, by iteration."""
+    return sorted((int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name)))
+
+
 def latest_checkpoint(run_dir: str | Path) -> Path | None:
     """The highest-iteration ``model_<it>.pt`` in ``run_dir``, or None."""
-    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name))]
-    return max(found)[1] if found else None
+    found = checkpoints(run_dir)
+    return found[-1][1] if found else None
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -226,9 +231,8 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
     parent = Path(config.init_from) if config.init_from and not resume else None
     if parent is not None:
         data = read_checkpoint(parent)
-        theirs = TrainConfig.from_dict(data["infos"]["train_config"]).to_dict()
-        clash = [f"{k}: {theirs[k]!r} -> {config.to_dict()[k]!r}" for k in ARCHITECTURE_FIELDS
-                 if theirs[k] != config.to_dict()[k]]
+        others = frozenset(config.to_dict()) - frozenset(ARCHITECTURE_FIELDS)
+        clash = TrainConfig.from_dict(data["infos"]["train_config"]).differences(config, ignore=others)
         if clash:
             raise CheckpointError(f"{parent}: init_from needs the same networks and inputs ({'; '.join(clash)})")
         start_it = int(data["iter"]) + 1

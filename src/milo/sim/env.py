@@ -23,7 +23,15 @@ from pathlib import Path as FsPath
 import numpy as np
 from numba import njit
 
-from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, handle_to_handler_body, integrate_twist
+from milo.geometry import (
+    GO2,
+    LIMITS,
+    RobotGeometry,
+    VelocityLimits,
+    body_to_world,
+    handle_to_handler_body,
+    integrate_twist,
+)
 from milo.rates import RATES
 from milo.sim import kernels
 from milo.sim.backends import get_backend
@@ -355,15 +363,14 @@ class BatchedGuideDogEnv:
     def _spawn_collides(self, e: int) -> bool:
         """Whether robot or handler of env ``e`` touches a wall, obstacle or pedestrian now."""
         s = slice(e, e + 1)
-        c, si = math.cos(self.poses[e, 2]), math.sin(self.poses[e, 2])
         hx, hy = self.handler_body[e]
-        handler = np.array([[self.poses[e, 0] + c * hx - si * hy, self.poses[e, 1] + si * hx + c * hy,
-                             self.cfg.geometry.handler_radius_m + self.cfg.spawn_clearance_m]])
+        grow = self.cfg.spawn_clearance_m
+        handler = np.array([[*body_to_world(self.poses[e], self.handler_body[e]),
+                             self.cfg.geometry.handler_radius_m + grow]])
         peds = np.zeros_like(self.peds[s])
         _pedestrian_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s],
                               self.ped_lateral[s], peds, np.zeros_like(self.ped_heading[s]))
         flags = np.zeros((1, 8), dtype=np.uint8)
-        grow = self.cfg.spawn_clearance_m
         patch_px = int(math.ceil(2.0 * (0.5 * math.hypot(hx, hy) + math.hypot(*self._half) + grow + 0.1)
                                  / self.cfg.reward_patch_res_m))
         self._kernels.reward_features(
@@ -374,23 +381,25 @@ class BatchedGuideDogEnv:
         )
         return bool(flags[0, list(SERIOUS_COLLISIONS)].any())
 
+    def _generate_clear_world(self, e: int, rng: np.random.Generator) -> World:
+        """Load a new generated world into env ``e`` with a handle set-up whose spawn touches
+        nothing (``SimConfig.spawn_tries`` set-ups per world, then the next world)."""
+        while True:
+            world = generate_world(rng, self.cfg.world)
+            self.grids[e].fill(0)
+            draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
+            self._load_world(e, world, rng)
+            self.poses[e] = world.start
+            for _ in range(self.cfg.spawn_tries):
+                self.handler_body[e] = self._sample_handler(rng, world)
+                if not self._spawn_collides(e):
+                    return world
+
     def _reset_env(self, e: int) -> None:
         rng = self._rngs[e]
         self.t_s[e] = 0.0
         if self.scenario is None:
-            while True:
-                world = generate_world(rng, self.cfg.world)
-                self.grids[e].fill(0)
-                draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
-                self._load_world(e, world, rng)
-                self.poses[e] = world.start
-                for _ in range(self.cfg.spawn_tries):
-                    self.handler_body[e] = self._sample_handler(rng, world)
-                    if not self._spawn_collides(e):
-                        break
-                else:
-                    continue
-                break
+            world = self._generate_clear_world(e, rng)
             if len(self.worlds) < self.num_envs:
                 self.worlds.append(world)
             else:
@@ -428,18 +437,23 @@ class BatchedGuideDogEnv:
         self.handlers[:, 0] = self.poses[:, 0] + c * hx - s * hy
         self.handlers[:, 1] = self.poses[:, 1] + s * hx + c * hy
         self.handlers[:, 2] = self.cfg.geometry.handler_radius_m
+        self._update_pedestrians()
+
+    def _update_pedestrians(self) -> None:
         _pedestrian_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.ped_lateral,
                               self.peds, self.ped_heading)
 
-    def _avoid(self) -> None:
-        """Let generated pedestrians give way to robot and handler (``PedestrianAvoidance``)."""
+    def _give_way(self) -> None:
+        """Pedestrians with ``gives_way`` step aside for robot and handler (``PedestrianAvoidance``),
+        from the positions of this step; their positions are then recomputed."""
         av = self.cfg.pedestrian_avoidance
-        if av is None:
+        if av is None or not self.ped_gives_way.any():
             return
         dt = self.cfg.dt_s
         _pedestrian_avoidance(self.peds, self.ped_heading, self.ped_lateral, self.ped_gives_way, self.poses,
                               self.handlers, math.hypot(*self._half), av.look_ahead_m, av.margin_m,
                               av.lateral_speed_mps * dt, av.return_speed_mps * dt, av.max_offset_m)
+        self._update_pedestrians()
 
     def _render(self, shift: bool) -> np.ndarray:
         prev = self._obs[self._buf]
@@ -528,9 +542,7 @@ class BatchedGuideDogEnv:
         self.t_s += self.cfg.dt_s
         self.steps += 1
         self._update_agents()
-        if self.cfg.pedestrian_avoidance is not None and self.ped_gives_way.any():
-            self._avoid()
-            self._update_agents()
+        self._give_way()
         collisions, occupancy = self.reward_features()
         rc = self.cfg.rewards
         target = self.speed_mps * (rc.vel_target_mps / self.cfg.limits.target_forward_mps)
