@@ -67,3 +67,14 @@ def test_training_ends_episodes_at_serious_contacts_only() -> None:
     off = _make_runner(TrainConfig(num_envs=2, num_steps_per_env=4, num_mini_batches=1,
                                    terminate_on_collision=False), None, env_seed=0)
     assert off.env.env.cfg.terminate_on == ()
+
+
+def test_training_pedestrian_mix_reaches_the_generated_worlds() -> None:
+    from milo.learn.train import _make_runner
+
+    small = {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1}
+    yielding = _make_runner(TrainConfig(**small), None, env_seed=0).env.env
+    blind = _make_runner(TrainConfig(**small, pedestrian_give_way_prob=0.0), None, env_seed=0).env.env
+    assert yielding.ped_gives_way.any() and blind.ped_radius.any() and not blind.ped_gives_way.any()
+    with pytest.raises(ValueError, match="pedestrian_give_way_prob"):
+        TrainConfig(pedestrian_give_way_prob=-0.1)

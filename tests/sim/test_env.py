@@ -173,8 +173,20 @@ def test_generated_pedestrians_give_way_unless_configured_not_to():
     rng = np.random.default_rng(3)
     worlds = [generate_world(rng) for _ in range(20)]
     assert all(p.gives_way for w in worlds for p in w.pedestrians)
-    blind = generate_world(np.random.default_rng(3), WorldGenConfig(pedestrians_give_way=False))
-    assert not any(p.gives_way for p in blind.pedestrians)
+    blind = generate_world(np.random.default_rng(4), WorldGenConfig(give_way_prob=0.0))
+    assert blind.pedestrians and not any(p.gives_way for p in blind.pedestrians)
+    assert [p.position(0.0).tolist() for p in blind.pedestrians] == [
+        p.position(0.0).tolist() for p in generate_world(np.random.default_rng(4)).pedestrians]
+
+
+def test_give_way_probability_mixes_yielding_and_blind_pedestrians():
+    from milo.sim import WorldGenConfig, generate_world
+
+    rng = np.random.default_rng(5)
+    flags = [p.gives_way for _ in range(60) for p in generate_world(rng, WorldGenConfig(give_way_prob=0.5)).pedestrians]
+    assert len(flags) > 30 and 0.3 < np.mean(flags) < 0.7
+    with pytest.raises(ValueError, match="give_way_prob"):
+        WorldGenConfig(give_way_prob=1.5)
 
 
 def test_returned_observation_survives_the_next_step():

@@ -83,6 +83,9 @@ class TrainConfig:
     and the episode goes on, so a contact step still earned about +2.9 (speed and outer zone)
     against -2 to -4: collisions were cheap, and a first run's collision-free share stayed at
     9-19 % for 988 iterations. Ending the episode costs the contact the whole future return."""
+    pedestrian_give_way_prob: float = 1.0
+    """Share of generated pedestrians that step aside in training (``WorldGenConfig.give_way_prob``);
+    below 1.0 the policy also meets people who walk blind, the harder held-out variant."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
@@ -144,6 +147,8 @@ class TrainConfig:
             raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least {MIN_OBS_SIZE_PX} (the "
                              f"smallest image the paper's CNN fits), got {self.obs_size_px}")
         self.reward_overrides()  # validates names and numbers
+        if not 0.0 <= self.pedestrian_give_way_prob <= 1.0:
+            raise ValueError(f"pedestrian_give_way_prob must be in [0, 1], got {self.pedestrian_give_way_prob}")
         if self.schedule not in ("adaptive", "fixed"):
             raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
         for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",

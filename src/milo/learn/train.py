@@ -126,6 +126,7 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
 
     from milo.learn.rsl_env import RslGuideDogEnv
     from milo.sim.env import make_vec_env
+    from milo.sim.generate import WorldGenConfig
 
     class MiloRunner(OnPolicyRunner):
         """rsl-rl's runner with atomic checkpoints that carry the milo config and wall time."""
@@ -142,7 +143,8 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
 
     env = RslGuideDogEnv(make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
                                       obs_size_px=config.obs_size_px, rewards=training_rewards(config),
-                                      terminate_on=training_terminations(config)))
+                                      terminate_on=training_terminations(config),
+                                      world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob)))
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both model summaries
         return MiloRunner(env, config.rsl_rl_cfg(), log_dir=None if run_dir is None else str(run_dir), device="cpu")
 

@@ -37,8 +37,10 @@ class WorldGenConfig:
     pedestrian_count_range: tuple[int, int] = (0, 3)
     pedestrian_speed_range_mps: tuple[float, float] = (0.6, 1.6)
     pedestrian_radius_m: float = 0.25
-    pedestrians_give_way: bool = True
-    """Generated pedestrians step aside for robot and handler (``PedestrianTrack.gives_way``)."""
+    give_way_prob: float = 1.0
+    """Probability that a generated pedestrian steps aside for robot and handler
+    (``PedestrianTrack.gives_way``); 1.0 everyone, 0.0 everyone walks blind. Drawn per pedestrian
+    only strictly between 0 and 1, so both ends generate the same worlds."""
     overtaking_prob: float = 0.35
     """Share of pedestrians on the robot's road that come from behind (faster than the robot)."""
     spawn_edge_range_m: tuple[float, float] = (1.5, 4.0)
@@ -48,6 +50,10 @@ class WorldGenConfig:
     spawn_yaw_jitter_rad: float = 0.3
     goal_distance_m: float = 20.0
     """Goal placed this far along the robot's road (used by evaluation of generated episodes)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.give_way_prob <= 1.0:
+            raise ValueError(f"WorldGenConfig.give_way_prob must be in [0, 1], got {self.give_way_prob}")
 
 
 def _straight(rng: np.random.Generator, c: np.ndarray, theta: float, size: float) -> np.ndarray:
@@ -187,7 +193,9 @@ def _pedestrians(
             route = offset_line[: max(2, int(np.searchsorted(s, min(s0, s[-1]))) + 1)][::-1]
         if len(route) >= 2:
             track = route_track(route, speed, 0.0, cfg.pedestrian_radius_m)
-            out.append(dataclasses.replace(track, gives_way=cfg.pedestrians_give_way))
+            p = cfg.give_way_prob
+            gives_way = bool(rng.random() < p) if 0.0 < p < 1.0 else p >= 1.0
+            out.append(dataclasses.replace(track, gives_way=gives_way))
     return tuple(out)
 
 
