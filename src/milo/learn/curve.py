@@ -19,6 +19,7 @@ import torch
 from milo.learn.evaluate import HELDOUT_SEED, evaluate
 from milo.learn.network import BevPolicy
 from milo.learn.train import CHECKPOINT_RE, checkpoint_config, checkpoints, policy_from_checkpoint
+from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 
 
 class CoarseActor:
@@ -87,8 +88,11 @@ def plot_quality_curve(rows: list[dict[str, Any]], history: list[dict[str, Any]]
     minutes = [r["wall_s"] / 60.0 for r in rows]
     a0.plot(minutes, [r["success_rate"] for r in rows], "o-", label="held-out collision-free episodes")
     a0.plot(minutes, [r["mean_forward_mps"] for r in rows], "s-", label="held-out mean forward speed [m/s]")
-    for name in ("coll_wall_handler", "coll_obst_handler", "coll_ped_handler", "coll_ped_robot"):
-        a0.plot(minutes, [r["collision_rates"][name] for r in rows], lw=1, ls="--", label=f"{name} (episodes)")
+    colours = {"wall": "tab:red", "obst": "tab:green", "ped": "tab:purple"}
+    for name in (COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS):
+        _, kind, body = name.split("_")
+        a0.plot(minutes, [r["collision_rates"][name] for r in rows], lw=1, color=colours[kind],
+                ls="--" if body == "handler" else "-.", label=f"{kind} contact, {body} (episodes)")
     a0.axhline(0.9, color="k", lw=0.6, ls=":")
     a0.axhline(0.7, color="grey", lw=0.6, ls=":")
     a0.set_ylim(0.0, 1.05)
