@@ -85,7 +85,8 @@ class TrainConfig:
     9-19 % for 988 iterations. Ending the episode costs the contact the whole future return."""
     pedestrian_give_way_prob: float = 1.0
     """Share of generated pedestrians that step aside in training (``WorldGenConfig.give_way_prob``);
-    below 1.0 the policy also meets people who walk blind, the harder held-out variant."""
+    below 1.0 the policy also meets people who walk blind, the harder held-out variant. Measured:
+    continuing milo_cnn_v3 for 30 min at 0.5 made both variants worse (``policies/README.md``)."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
