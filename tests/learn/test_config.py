@@ -9,9 +9,10 @@ import pytest
 from milo.learn.config import CNN_TABLE, TrainConfig
 
 
-def test_defaults_are_the_papers_ppo_table_but_the_documented_discount() -> None:
+def test_defaults_are_the_papers_ppo_table_but_the_documented_discount_and_epochs() -> None:
     c = TrainConfig()
-    assert (c.clip_param, c.num_learning_epochs, c.num_mini_batches, c.learning_rate) == (0.2, 5, 4, 3e-4)
+    assert (c.clip_param, c.num_mini_batches, c.learning_rate) == (0.2, 4, 3e-4)
+    assert c.num_learning_epochs == 3  # paper 5; see the field's docstring
     assert (c.lam, c.entropy_coef, c.desired_kl, c.max_grad_norm) == (0.95, 0.01, 0.01, 1.0)
     assert c.gamma == 0.95  # paper 0.99; see the field's docstring
     assert c.num_steps_per_env == 64

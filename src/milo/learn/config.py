@@ -101,7 +101,11 @@ class TrainConfig:
     """``"fixed"`` or ``"adaptive"`` (KL-driven, rsl-rl's default; see the module docstring)."""
     desired_kl: float = 0.01
     clip_param: float = 0.2
-    num_learning_epochs: int = 5
+    num_learning_epochs: int = 3
+    """PPO passes over each rollout (paper 5). The update is ~80 % of an iteration on two cores,
+    and 3 epochs cost 1.35 s per iteration instead of 2.50: after 12 min the 3-epoch run had
+    55.0 % of 500 validation episodes collision-free where the 5-epoch run had 43.0 %, and over
+    the 90-min budget its checkpoints stayed above the 5-epoch run's best (``policies/README.md``)."""
     num_mini_batches: int = 4
     gamma: float = 0.95
     """Discount per 0.25 s policy step (paper 0.99). 0.99 at 4 Hz is a 25 s horizon (rsl-rl's 0.99
