@@ -86,7 +86,7 @@ class TrainConfig:
     pedestrian_give_way_prob: float = 1.0
     """Share of generated pedestrians that step aside in training (``WorldGenConfig.give_way_prob``);
     below 1.0 the policy also meets people who walk blind, the harder held-out variant. Measured:
-    continuing milo_cnn_v3 for 30 min at 0.5 made both variants worse (``policies/README.md``)."""
+    continuing milo_cnn_v3 (5 epochs) for 30 min at 0.5 made both variants worse (``policies/README.md``)."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
@@ -103,9 +103,9 @@ class TrainConfig:
     clip_param: float = 0.2
     num_learning_epochs: int = 3
     """PPO passes over each rollout (paper 5). The update is ~80 % of an iteration on two cores,
-    and 3 epochs cost 1.35 s per iteration instead of 2.50: after 12 min the 3-epoch run had
-    55.0 % of 500 validation episodes collision-free where the 5-epoch run had 43.0 %, and over
-    the 90-min budget its checkpoints stayed above the 5-epoch run's best (``policies/README.md``)."""
+    and 3 epochs cost 1.53 s per iteration instead of 2.50 (run medians): after 12 min the
+    3-epoch run had 55.0 % of 500 validation episodes collision-free where the 5-epoch run had
+    43.0 %, and its best checkpoint 70.2 % against 56.2 % (milo_cnn_v4 and v3, ``policies/README.md``)."""
     num_mini_batches: int = 4
     gamma: float = 0.95
     """Discount per 0.25 s policy step (paper 0.99). 0.99 at 4 Hz is a 25 s horizon (rsl-rl's 0.99
