@@ -102,8 +102,8 @@ class TrainConfig:
     desired_kl: float = 0.01
     clip_param: float = 0.2
     num_learning_epochs: int = 3
-    """PPO passes over each rollout (paper 5). The update is ~80 % of an iteration on two cores,
-    and 3 epochs cost 1.53 s per iteration instead of 2.50 (run medians): after 12 min the
+    """PPO passes over each rollout (paper 5). With 5 the update is ~80 % of an iteration on two
+    cores; 3 epochs cost 1.53 s per iteration instead of 2.50 (run medians): after 12 min the
     3-epoch run had 55.0 % of 500 validation episodes collision-free where the 5-epoch run had
     43.0 %, and its best checkpoint 70.2 % against 56.2 % (milo_cnn_v4 and v3, ``policies/README.md``)."""
     num_mini_batches: int = 4
