@@ -39,10 +39,23 @@ def test_round_trip_and_differences() -> None:
 
 
 @pytest.mark.parametrize("bad", [{"obs_size_px": 30}, {"obs_size_px": 25}, {"schedule": "cosine"}, {"num_envs": 0},
+                                 {"cnn_padding": "same"}, {"cnn_padding": "zeros", "obs_size_px": 7},
                                  {"num_envs": 3, "num_steps_per_env": 3}])
 def test_invalid_configs_are_refused(bad: dict) -> None:
     with pytest.raises(ValueError):
         TrainConfig(**bad)
+
+
+def test_padding_keeps_a_spatial_map_at_the_training_resolution() -> None:
+    from rsl_rl.modules.cnn import CNN
+
+    def cnn(config: TrainConfig) -> CNN:
+        table = {k: v for k, v in config.rsl_rl_cfg()["actor"]["cnn_cfg"].items()}
+        return CNN((config.obs_size_px, config.obs_size_px), 9, **table)
+
+    assert cnn(TrainConfig()).output_dim == 64  # 40 -> 9 -> 3 -> 1
+    assert cnn(TrainConfig(cnn_padding="zeros")).output_dim == 64 * 5 * 5  # 40 -> 10 -> 5 -> 5
+    assert TrainConfig(cnn_padding="zeros", obs_size_px=20).obs_size_px == 20  # below the unpadded minimum
 
 
 def test_training_reward_overrides_reach_the_simulator() -> None:

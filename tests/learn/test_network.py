@@ -81,3 +81,19 @@ def test_200px_path_equals_coarse_path_on_sim_observations(tiny_run: Path) -> No
         out_sliced = policy.forward_coarse(torch.from_numpy(np.ascontiguousarray(a[..., k // 2::k, k // 2::k])) / 255)
     torch.testing.assert_close(out_fine, out_sliced)
     torch.testing.assert_close(out_fine, out_coarse, atol=0.05, rtol=0.0)
+
+
+def test_padded_cnn_trains_and_exports_through_both_formats(tmp_path: Path) -> None:
+    from milo.learn.train import export_checkpoint, train
+
+    from .conftest import tiny
+
+    result = train(tiny(cnn_padding="zeros", max_iterations=1), tmp_path / "padded", progress=False)
+    pt, onnx_path = export_checkpoint(result.checkpoint, tmp_path / "padded_policy")
+    x = np.random.default_rng(2).random((2, 9, 200, 200), dtype=np.float32)
+    ts = torch.jit.load(str(pt))
+    with torch.inference_mode():
+        want = ts(torch.from_numpy(x)).numpy()
+    run, _ = load_onnx(onnx_path)
+    np.testing.assert_allclose(run(x), want, rtol=1e-4, atol=1e-5)
+    assert load_policy(pt).act((x * 255).astype(np.uint8)).shape == (2, 3)

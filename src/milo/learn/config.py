@@ -51,8 +51,11 @@ CNN_TABLE: dict[str, Any] = {
 """The paper's CNN (channels 32/64/64, kernels 8/4/3, strides 4/2/1, ELU), rsl-rl ``CNN`` keywords."""
 
 MIN_OBS_SIZE_PX = 36
-"""Smallest input the paper's CNN accepts (8 + 4 * (4 + 2 * (3 - 1) - 1) px); 40 is the smallest
-divisor of 200 above it."""
+"""Smallest input the paper's CNN accepts unpadded (8 + 4 * (4 + 2 * (3 - 1) - 1) px); 40 is the
+smallest divisor of 200 above it."""
+
+CNN_PADDINGS: tuple[str, ...] = ("none", "zeros")
+"""rsl-rl ``CNN`` padding modes a run may choose (``TrainConfig.cnn_padding``)."""
 
 RESUME_FREE_FIELDS: frozenset[str] = frozenset({"max_iterations", "time_budget_s", "checkpoint_interval_iters",
                                                 "figure_interval_iters"})
@@ -93,6 +96,11 @@ class TrainConfig:
     centre inside the network, which is what the sim's coarse render does. 40 px (10 cm/px at
     the 4 m viewport) costs 1.8x less per sample than 50 px and 20x less than 100 px
     (bench/train.py); the robot is still 7 x 3 px and the handler 5 px across."""
+    cnn_padding: str = "none"
+    """Padding of the paper's CNN layers: ``"none"`` (the paper's table) or ``"zeros"`` (rsl-rl's
+    "same"-style padding, kernels and strides unchanged). Unpadded, a 40 px input shrinks to a
+    1 x 1 x 64 map (40 -> 9 -> 3 -> 1; 21 x 21 at the paper's 200 px), so where things are in the
+    view survives only in the channels; padded it ends in 5 x 5 x 64 (40 -> 10 -> 5 -> 5)."""
     viewport_m: float = 4.0
     """BEV viewport side (the paper trains and deploys at 4 m)."""
     learning_rate: float = 3e-4
@@ -148,9 +156,12 @@ class TrainConfig:
     """Redraw the live training figure every this many iterations."""
 
     def __post_init__(self) -> None:
-        if self.obs_size_px < MIN_OBS_SIZE_PX or BEV_SIZE_PX % self.obs_size_px:
-            raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least {MIN_OBS_SIZE_PX} (the "
-                             f"smallest image the paper's CNN fits), got {self.obs_size_px}")
+        if self.cnn_padding not in CNN_PADDINGS:
+            raise ValueError(f"cnn_padding must be one of {CNN_PADDINGS}, got {self.cnn_padding!r}")
+        min_px = MIN_OBS_SIZE_PX if self.cnn_padding == "none" else 1
+        if self.obs_size_px < min_px or BEV_SIZE_PX % self.obs_size_px:
+            raise ValueError(f"obs_size_px must be a divisor of {BEV_SIZE_PX} of at least {min_px} (the "
+                             f"smallest image the CNN fits with padding {self.cnn_padding!r}), got {self.obs_size_px}")
         self.reward_overrides()  # validates names and numbers
         if not 0.0 <= self.pedestrian_give_way_prob <= 1.0:
             raise ValueError(f"pedestrian_give_way_prob must be in [0, 1], got {self.pedestrian_give_way_prob}")
@@ -206,7 +217,7 @@ class TrainConfig:
     def rsl_rl_cfg(self) -> dict[str, Any]:
         """The ``train_cfg`` dict for rsl-rl's ``OnPolicyRunner`` (a fresh copy each call, because
         rsl-rl pops keys out of the dict it is given)."""
-        cnn = copy.deepcopy(CNN_TABLE)
+        cnn = {**copy.deepcopy(CNN_TABLE), "padding": self.cnn_padding}
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.checkpoint_interval_iters,

@@ -110,8 +110,8 @@ def training_rewards(config: TrainConfig) -> RewardConfig:
     return dataclasses.replace(base, coeffs={**base.coeffs, **config.reward_overrides()})
 
 
-ARCHITECTURE_FIELDS: tuple[str, ...] = ("obs_size_px", "viewport_m", "actor_hidden_dims", "critic_hidden_dims",
-                                         "share_cnn_encoder", "num_envs")
+ARCHITECTURE_FIELDS: tuple[str, ...] = ("obs_size_px", "viewport_m", "cnn_padding", "actor_hidden_dims",
+                                         "critic_hidden_dims", "share_cnn_encoder", "num_envs")
 """Fields ``init_from`` must share with its checkpoint (network shapes and inputs; rsl-rl's
 rollout storage is sized by ``num_envs``)."""
 
