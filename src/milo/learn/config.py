@@ -100,7 +100,10 @@ class TrainConfig:
     """Padding of the paper's CNN layers: ``"none"`` (the paper's table) or ``"zeros"`` (rsl-rl's
     "same"-style padding, kernels and strides unchanged). Unpadded, a 40 px input shrinks to a
     1 x 1 x 64 map (40 -> 9 -> 3 -> 1; 21 x 21 at the paper's 200 px), so where things are in the
-    view survives only in the channels; padded it ends in 5 x 5 x 64 (40 -> 10 -> 5 -> 5)."""
+    view survives only in the channels; padded it ends in 5 x 5 x 64 (40 -> 10 -> 5 -> 5). Measured
+    worse: a 12-min 2-epoch pilot padded had 54.0 % of 500 held-out episodes collision-free
+    against 64.0 % unpadded, and 44.5 % vs 53.5 % of 200 validation episodes at equal iterations
+    (~478), with 1.5x the update time (``policies/README.md``)."""
     viewport_m: float = 4.0
     """BEV viewport side (the paper trains and deploys at 4 m)."""
     learning_rate: float = 3e-4
@@ -113,7 +116,9 @@ class TrainConfig:
     """PPO passes over each rollout (paper 5). With 5 the update is ~80 % of an iteration on two
     cores; 3 epochs cost 1.53 s per iteration instead of 2.50 (run medians): after 12 min the
     3-epoch run had 55.0 % of 500 validation episodes collision-free where the 5-epoch run had
-    43.0 %, and its best checkpoint 70.2 % against 56.2 % (milo_cnn_v4 and v3, ``policies/README.md``)."""
+    43.0 %, and its best checkpoint 70.2 % against 56.2 % (milo_cnn_v4 and v3, ``policies/README.md``).
+    2 epochs learns faster early (64.0 % vs 56.0 % of 500 held-out episodes at 12 min) but reached
+    the same plateau in 90 min (best checkpoint 69.4 % of 500 validation episodes), so 3 stays."""
     num_mini_batches: int = 4
     gamma: float = 0.95
     """Discount per 0.25 s policy step (paper 0.99). 0.99 at 4 Hz is a 25 s horizon (rsl-rl's 0.99
