@@ -50,8 +50,7 @@ def test_padding_keeps_a_spatial_map_at_the_training_resolution() -> None:
     from rsl_rl.modules.cnn import CNN
 
     def cnn(config: TrainConfig) -> CNN:
-        table = {k: v for k, v in config.rsl_rl_cfg()["actor"]["cnn_cfg"].items()}
-        return CNN((config.obs_size_px, config.obs_size_px), 9, **table)
+        return CNN((config.obs_size_px, config.obs_size_px), 9, **config.rsl_rl_cfg()["actor"]["cnn_cfg"])
 
     assert cnn(TrainConfig()).output_dim == 64  # 40 -> 9 -> 3 -> 1
     assert cnn(TrainConfig(cnn_padding="zeros")).output_dim == 64 * 5 * 5  # 40 -> 10 -> 5 -> 5
