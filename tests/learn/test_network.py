@@ -15,7 +15,7 @@ from milo.learn.train import latest_checkpoint, policy_from_checkpoint
 from milo.nav.policy import METADATA_FILE, PolicyFileError, load_policy
 from milo.sim import make_vec_env
 
-from .conftest import TINY
+from .conftest import TINY, tiny
 
 
 def test_torchscript_round_trip(tiny_export: tuple[Path, Path]) -> None:
@@ -49,14 +49,17 @@ def test_mismatched_or_corrupt_policy_is_refused(tiny_export: tuple[Path, Path],
         load_policy(tmp_path / "missing.pt")
 
 
-def test_onnx_equals_torchscript(tiny_export: tuple[Path, Path], tmp_path: Path) -> None:
-    run, meta = load_onnx(tiny_export[1])
+def assert_onnx_equals_torchscript(pt: Path, onnx_path: Path, x: np.ndarray) -> None:
+    run, meta = load_onnx(onnx_path)
     assert meta.obs_size_px == 200
-    x = np.random.default_rng(1).random((2, 9, 200, 200), dtype=np.float32)
-    ts = torch.jit.load(str(tiny_export[0]))
+    ts = torch.jit.load(str(pt))
     with torch.inference_mode():
         want = ts(torch.from_numpy(x)).numpy()
     np.testing.assert_allclose(run(x), want, rtol=1e-4, atol=1e-5)
+
+
+def test_onnx_equals_torchscript(tiny_export: tuple[Path, Path], tmp_path: Path) -> None:
+    assert_onnx_equals_torchscript(*tiny_export, np.random.default_rng(1).random((2, 9, 200, 200), dtype=np.float32))
     corrupt = tmp_path / "corrupt.onnx"
     corrupt.write_bytes(tiny_export[1].read_bytes()[:2000])
     with pytest.raises(PolicyFileError, match="not a valid ONNX model"):
@@ -86,14 +89,8 @@ def test_200px_path_equals_coarse_path_on_sim_observations(tiny_run: Path) -> No
 def test_padded_cnn_trains_and_exports_through_both_formats(tmp_path: Path) -> None:
     from milo.learn.train import export_checkpoint, train
 
-    from .conftest import tiny
-
     result = train(tiny(cnn_padding="zeros", max_iterations=1), tmp_path / "padded", progress=False)
     pt, onnx_path = export_checkpoint(result.checkpoint, tmp_path / "padded_policy")
     x = np.random.default_rng(2).random((2, 9, 200, 200), dtype=np.float32)
-    ts = torch.jit.load(str(pt))
-    with torch.inference_mode():
-        want = ts(torch.from_numpy(x)).numpy()
-    run, _ = load_onnx(onnx_path)
-    np.testing.assert_allclose(run(x), want, rtol=1e-4, atol=1e-5)
+    assert_onnx_equals_torchscript(pt, onnx_path, x)
     assert load_policy(pt).act((x * 255).astype(np.uint8)).shape == (2, 3)
