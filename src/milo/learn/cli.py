@@ -6,7 +6,10 @@ config is the base and only the flags given are compared against it, so
 and any other changed flag is refused. ``--init-from CHECKPOINT`` starts a new run from another
 run's networks under a changed config (its time and steps count toward the new run's).
 ``--eval-only POLICY.pt`` evaluates a policy file on held-out episodes, with pedestrians giving
-way and walking blind. Heavy imports stay inside the functions.
+way and walking blind. ``--imitate`` trains the same network by DAgger from the privileged
+expert instead of PPO (``milo.learn.imitate``; its ``--imitation-*`` flags), into a new run
+folder whose checkpoints ``--init-from`` can fine-tune with PPO. Heavy imports stay inside the
+functions.
 """
 
 from __future__ import annotations
@@ -39,6 +42,25 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
             group.add_argument(flag, dest=f.name, type=hint, default=argparse.SUPPRESS, help=f"default {default}")
 
 
+def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
+    from milo.learn.imitate import ImitationConfig
+
+    hints = typing.get_type_hints(ImitationConfig)
+    group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
+    for f in dataclasses.fields(ImitationConfig):
+        if hints[f.name] in (int, float):
+            group.add_argument("--imitation-" + f.name.replace("_", "-"), dest="imitation_" + f.name,
+                               type=hints[f.name], default=argparse.SUPPRESS, help=f"default {f.default}")
+
+
+def _imitation_config(args: argparse.Namespace) -> object:
+    from milo.learn.imitate import ImitationConfig
+
+    names = {f.name for f in dataclasses.fields(ImitationConfig)}
+    return ImitationConfig(**{k.removeprefix("imitation_"): v for k, v in vars(args).items()
+                              if k.startswith("imitation_") and k.removeprefix("imitation_") in names})
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
     from milo.learn.config import TrainConfig
 
@@ -64,14 +86,22 @@ def _run(args: argparse.Namespace) -> int:
         if args.eval_only is not None:
             return _eval_only(args)
         overrides = _overrides(args)
-        if args.resume:
-            ckpt = latest_checkpoint(run_dir) if run_dir.is_dir() else None
-            if ckpt is None:
-                raise CheckpointError(f"{run_dir}: nothing to resume (no model_<it>.pt checkpoint)")
-            config = dataclasses.replace(checkpoint_config(ckpt), **overrides)  # type: ignore[arg-type]
+        if args.imitate:
+            from milo.learn.imitate import imitate
+
+            if args.resume:
+                raise ValueError("--imitate starts a new run folder; it cannot --resume")
+            result = imitate(TrainConfig(**overrides), _imitation_config(args), run_dir,  # type: ignore[arg-type]
+                             progress=not args.no_progress)
         else:
-            config = TrainConfig(**overrides)  # type: ignore[arg-type]
-        result = train(config, run_dir, resume=args.resume, progress=not args.no_progress)
+            if args.resume:
+                ckpt = latest_checkpoint(run_dir) if run_dir.is_dir() else None
+                if ckpt is None:
+                    raise CheckpointError(f"{run_dir}: nothing to resume (no model_<it>.pt checkpoint)")
+                config = dataclasses.replace(checkpoint_config(ckpt), **overrides)  # type: ignore[arg-type]
+            else:
+                config = TrainConfig(**overrides)  # type: ignore[arg-type]
+            result = train(config, run_dir, resume=args.resume, progress=not args.no_progress)
         pt, onnx_path = export_checkpoint(result.checkpoint, args.out or run_dir / "policy",
                                           extra={"command": " ".join(["milo", *sys.argv[1:]])})
         summary: dict[str, object] = {"checkpoint": str(result.checkpoint), "torchscript": str(pt),
@@ -134,6 +164,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
     p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")
     p.add_argument("--curve-every", type=int, default=4, help="evaluate every this many checkpoints")
+    p.add_argument("--imitate", action="store_true",
+                   help="train by DAgger from the privileged expert instead of PPO (milo.learn.imitate)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_flags(p)
+    _add_imitation_flags(p)
     p.set_defaults(func=_run)

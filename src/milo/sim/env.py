@@ -494,6 +494,43 @@ class BatchedGuideDogEnv:
         )
         return collisions, occupancy
 
+    def probe_contacts(self, poses: np.ndarray, ahead_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What-if check of hypothetical robot poses, with the same kernel ``step`` scores with.
+
+        ``poses`` (N, K, 3): K robot poses per env, the handler at its handle offset from each;
+        ``ahead_s`` (K,): the pedestrians are placed where their routes put them that many seconds
+        from now, keeping their current sideways shifts. Returns collision flags (N, K, 8) in
+        ``COLLISION_TERMS`` order and danger occupancies (N, K, 2). Nothing in the env changes.
+        """
+        n = self.num_envs
+        poses = np.asarray(poses, dtype=np.float64)
+        ahead_s = np.asarray(ahead_s, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[0] != n or poses.shape[2] != 3 or ahead_s.shape != (poses.shape[1],):
+            raise ValueError(f"poses must be ({n}, K, 3) and ahead_s (K,), got {poses.shape} and {ahead_s.shape}")
+        k = poses.shape[1]
+        flat = poses.reshape(n * k, 3)
+        c, s = np.cos(flat[:, 2]), np.sin(flat[:, 2])
+        hb = np.repeat(self.handler_body, k, axis=0)
+        handlers = np.stack([flat[:, 0] + c * hb[:, 0] - s * hb[:, 1], flat[:, 1] + s * hb[:, 0] + c * hb[:, 1],
+                             np.full(n * k, self.cfg.geometry.handler_radius_m)], axis=1)
+        peds = np.zeros((n, k, *self.peds.shape[1:]))
+        heading = np.zeros_like(self.ped_heading)
+        for j, dt in enumerate(ahead_s):
+            _pedestrian_positions(self.t_s + dt, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius,
+                                  self.ped_lateral, peds[:, j], heading)
+        collisions = np.zeros((n * k, 8), dtype=np.uint8)
+        occupancy = np.zeros((n * k, 2))
+        rc = self.cfg.rewards
+        reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
+        patch_px = int(math.ceil(2.0 * (max(reach, rc.outer_radius_m) + 0.1) / self.cfg.reward_patch_res_m))
+        self._kernels.reward_features(
+            collisions, occupancy, patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
+            self.cfg.map_res_m, np.repeat(self.env_grid, k), flat, np.repeat(self.obstacles, k, axis=0),
+            np.repeat(self.n_obstacles, k), peds.reshape(n * k, *self.peds.shape[1:]), handlers,
+            self._half[0], self._half[1], rc.inner_radius_m, rc.outer_radius_m,
+        )
+        return collisions.reshape(n, k, 8).astype(bool), occupancy.reshape(n, k, 2)
+
     def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict]:
         """Reset every env (new worlds); ``seed`` reseeds them all."""
         if seed is not None:
@@ -522,14 +559,15 @@ class BatchedGuideDogEnv:
         return a
 
     def action_to_twist(self, actions: np.ndarray) -> np.ndarray:
-        """Normalised actions -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
+        """Normalised actions (N, ..., 3) -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
         lim = self.cfg.limits
-        scale = (self.speed_mps / lim.target_forward_mps)[:, None]
+        actions = np.asarray(actions)
+        scale = (self.speed_mps / lim.target_forward_mps).reshape((self.num_envs,) + (1,) * (actions.ndim - 1))
         twist = np.stack([
-            lim.target_forward_mps + actions[:, 0] * lim.forward_action_scale_mps,
-            actions[:, 1] * lim.max_lateral_mps,
-            actions[:, 2] * lim.max_yaw_radps,
-        ], axis=1)
+            lim.target_forward_mps + actions[..., 0] * lim.forward_action_scale_mps,
+            actions[..., 1] * lim.max_lateral_mps,
+            actions[..., 2] * lim.max_yaw_radps,
+        ], axis=-1)
         return twist * scale
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:

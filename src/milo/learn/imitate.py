@@ -1,0 +1,209 @@
+"""DAgger: distil the privileged expert (``milo.learn.expert``) into the onboard CNN policy.
+
+PPO alone on two CPU cores plateaued at ~70 % collision-free held-out episodes within 90 min;
+the privileged expert reaches ~94 % on validation episodes. Imitation turns that into the same
+network PPO trains (rsl-rl's ``CNNModel`` built from the ``TrainConfig``), so the result is an
+ordinary training checkpoint: ``milo train --export-only`` exports it and ``milo train
+--init-from`` fine-tunes it with PPO.
+
+Each round the envs run for ``steps_per_round`` steps, each step driven by the expert with
+probability ``expert_share_decay ** round`` (round 0: the expert alone) and by the student's mean
+action otherwise; the expert labels every visited state, the labels are added to one growing
+data set (DAgger's aggregation, Ross et al. 2011), and the student takes ``updates_per_round``
+Adam steps of mean-squared error on it. The critic is fitted alongside on the discounted training
+returns of the same rollouts, so PPO starts from a critic that knows the task. rsl-rl's own
+``Distillation`` needs its teacher to be a network over an observation group and keeps no data
+set between iterations; this teacher is a planner over simulator state.
+
+Episodes end at serious contacts, as in training, so the data cover fresh starts; the share of
+student-driven episodes without such a contact is logged every round as the live quality figure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from milo.learn.config import TrainConfig, json_ready
+from milo.learn.expert import ExpertConfig, PrivilegedExpert
+from milo.learn.rsl_env import OBS_GROUP
+from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint
+from milo.sim.rewards import SERIOUS_COLLISIONS
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImitationConfig:
+    """DAgger schedule and student optimisation."""
+
+    rounds: int = 40
+    steps_per_round: int = 128
+    """Steps of every env per round (16 envs: 2,048 labelled states)."""
+    expert_share_decay: float = 0.5
+    """Probability that the expert, not the student, drives a step: ``decay ** round``."""
+    updates_per_round: int = 300
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    max_frames: int = 150_000
+    """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
+    critic_weight: float = 0.1
+    """Weight of the critic's return regression beside the actor's imitation loss."""
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ImitationConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if not 0.0 <= self.expert_share_decay <= 1.0:
+            raise ValueError(f"ImitationConfig.expert_share_decay must be in [0, 1], got {self.expert_share_decay}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return json_ready(dataclasses.asdict(self))
+
+
+class _Dataset:
+    """Aggregated (observation, expert action, return) triples, oldest dropped past ``cap``."""
+
+    def __init__(self, cap: int) -> None:
+        self.cap = cap
+        self.obs: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.returns: list[np.ndarray] = []
+
+    def add(self, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray) -> None:
+        self.obs.append(obs)
+        self.actions.append(actions)
+        self.returns.append(returns)
+        while sum(len(a) for a in self.actions) - len(self.actions[0]) >= self.cap:
+            for part in (self.obs, self.actions, self.returns):
+                part.pop(0)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.concatenate(self.obs), np.concatenate(self.actions), np.concatenate(self.returns)
+
+
+def discounted_returns(rewards: np.ndarray, dones: np.ndarray, bootstrap: np.ndarray, gamma: float) -> np.ndarray:
+    """(T, N) returns of a rollout: episodes end at ``dones``; the last step bootstraps from
+    ``bootstrap`` (N,) (the critic's value of the state after the rollout)."""
+    out = np.empty_like(rewards)
+    running = bootstrap.astype(rewards.dtype)
+    for t in range(len(rewards) - 1, -1, -1):
+        running = rewards[t] + gamma * running * (1.0 - dones[t])
+        out[t] = running
+    return out
+
+
+def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path, *,
+            progress: bool = True) -> TrainResult:
+    """Run DAgger into a new ``run_dir``: one rsl-rl checkpoint per round (``model_<round>.pt``),
+    one line per round in ``imitation.jsonl`` (not ``metrics.jsonl``, which is PPO's history and
+    what ``--init-from`` carries over)."""
+    from tqdm import tqdm
+
+    run_dir = Path(run_dir)
+    if run_dir.is_dir() and latest_checkpoint(run_dir) is not None:
+        raise CheckpointError(f"{run_dir}: already holds checkpoints; use a new folder")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    (run_dir / "imitation.json").write_text(json.dumps(imitation.to_dict(), indent=2) + "\n")
+    torch.set_num_threads(config.num_threads)
+    torch.manual_seed(config.seed)
+    runner = _make_runner(config, None, env_seed=config.seed)
+    actor, critic = runner.alg.actor, runner.alg.critic
+    env = runner.env.env
+    expert = PrivilegedExpert(env, imitation.expert)
+    params = list(dict.fromkeys([*actor.parameters(), *critic.parameters()]))
+    optimizer = torch.optim.Adam(params, lr=imitation.learning_rate)
+    rng = np.random.default_rng(config.seed)
+    data = _Dataset(imitation.max_frames)
+    n, steps = env.num_envs, imitation.steps_per_round
+    obs, _ = env.reset()
+    history_path = run_dir / "imitation.jsonl"
+    history_path.write_text("")
+    started = time.perf_counter()
+    runner.started_s = started
+    bar = tqdm(total=imitation.rounds, disable=not progress, unit="round", dynamic_ncols=True)
+    for rnd in range(imitation.rounds):
+        t0 = time.perf_counter()
+        share = imitation.expert_share_decay ** rnd
+        frames = np.empty((steps, *obs.shape), dtype=np.uint8)
+        labels = np.empty((steps, n, 3), dtype=np.float32)
+        rewards = np.empty((steps, n), dtype=np.float32)
+        dones = np.empty((steps, n), dtype=np.float32)
+        ended = free = 0
+        hit = np.zeros(n, dtype=bool)
+        by_student = np.zeros(n, dtype=bool)
+        for t in range(steps):
+            frames[t] = obs
+            labels[t] = expert.act()
+            with torch.no_grad():
+                student = actor(_wrap(obs)).clamp(-1.0, 1.0).numpy()
+            use_expert = rng.random(n) < share
+            by_student |= ~use_expert
+            obs, reward, terminated, truncated, info = env.step(np.where(use_expert[:, None], labels[t], student))
+            rewards[t], done = reward, terminated | truncated
+            dones[t] = done
+            hit |= info["collisions"][:, list(SERIOUS_COLLISIONS)].any(axis=1)
+            counted = done & by_student
+            ended += int(counted.sum())
+            free += int((counted & ~hit).sum())
+            hit[done], by_student[done] = False, False
+        collect_s = time.perf_counter() - t0
+        with torch.no_grad():
+            bootstrap = critic(_wrap(obs)).squeeze(-1).numpy()
+        # a step-limit end is cut like a terminal one (its successor is the next episode's first
+        # state): a small bias in the last ~1/(1 - gamma) steps of such episodes
+        returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
+        data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1))
+        t1 = time.perf_counter()
+        losses = _fit(actor, critic, optimizer, data, imitation, rng)
+        row = {"round": rnd, "wall_s": time.perf_counter() - started, "expert_share": share,
+               "frames": sum(len(a) for a in data.actions), "collect_s": collect_s,
+               "fit_s": time.perf_counter() - t1, "student_episodes": ended,
+               "student_collision_free": free / ended if ended else None, **losses}
+        with history_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        runner.current_learning_iteration = rnd
+        runner.save(str(run_dir / f"model_{rnd}.pt"), {"imitation": imitation.to_dict(), "imitation_round": rnd})
+        bar.update(1)
+        bar.set_postfix(free=f"{row['student_collision_free'] or float('nan'):.2f}", bc=f"{losses['actor_mse']:.3f}")
+    bar.close()
+    last = latest_checkpoint(run_dir)
+    assert last is not None
+    return TrainResult(run_dir=run_dir, checkpoint=last, iterations=imitation.rounds,
+                       env_steps=imitation.rounds * steps * n, wall_s=time.perf_counter() - started,
+                       final_metrics=row)
+
+
+def _wrap(obs: np.ndarray) -> TensorDict:
+    t = torch.from_numpy(np.ascontiguousarray(obs)).float().div_(255.0)
+    return TensorDict({OBS_GROUP: t}, batch_size=[len(obs)])
+
+
+def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Dataset, cfg: ImitationConfig,
+         rng: np.random.Generator) -> dict[str, float]:
+    """``updates_per_round`` Adam steps on random mini-batches of the whole data set."""
+    obs, actions, returns = data.arrays()
+    actor.train()
+    critic.train()
+    a_sum = c_sum = 0.0
+    for _ in range(cfg.updates_per_round):
+        idx = rng.integers(0, len(obs), cfg.batch_size)
+        batch = _wrap(obs[idx])
+        a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions[idx]))
+        c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns[idx]))
+        optimizer.zero_grad()
+        (a_loss + cfg.critic_weight * c_loss).backward()
+        optimizer.step()
+        a_sum += a_loss.item()
+        c_sum += c_loss.item()
+    actor.eval()
+    critic.eval()
+    return {"actor_mse": a_sum / cfg.updates_per_round, "critic_mse": c_sum / cfg.updates_per_round}

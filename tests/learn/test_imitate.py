@@ -1,0 +1,98 @@
+"""DAgger from the privileged expert: a real run that the PPO trainer and the exporter accept."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from milo.learn.cli import _run
+from milo.learn.imitate import ImitationConfig, discounted_returns, imitate
+from milo.learn.train import CheckpointError, export_checkpoint, read_checkpoint, train
+from milo.nav.policy import load_policy
+
+from .conftest import tiny
+
+TINY_IMITATION = ImitationConfig(rounds=3, steps_per_round=6, updates_per_round=30, batch_size=16)
+
+
+@pytest.fixture(scope="module")
+def imitation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("imitate") / "run"
+    imitate(tiny(num_envs=3), TINY_IMITATION, run_dir, progress=False)
+    return run_dir
+
+
+def test_run_writes_one_checkpoint_per_round_and_metrics(imitation_run: Path) -> None:
+    assert sorted(p.name for p in imitation_run.glob("model_*.pt")) == ["model_0.pt", "model_1.pt", "model_2.pt"]
+    rows = [json.loads(line) for line in (imitation_run / "imitation.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rows] == [0, 1, 2]
+    assert [r["expert_share"] for r in rows] == [1.0, 0.5, 0.25]
+    assert [r["frames"] for r in rows] == [18, 36, 54]
+    assert json.loads((imitation_run / "imitation.json").read_text())["rounds"] == 3
+    infos = read_checkpoint(imitation_run / "model_2.pt")["infos"]
+    assert infos["imitation_round"] == 2 and infos["wall_s"] > 0
+
+
+def test_student_learns_the_experts_actions(imitation_run: Path, tmp_path: Path) -> None:
+    from milo.learn.expert import PrivilegedExpert
+    from milo.learn.train import _make_runner, policy_from_checkpoint
+
+    rows = [json.loads(line) for line in (imitation_run / "imitation.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(r["actor_mse"]) and np.isfinite(r["critic_mse"]) for r in rows)
+    config = tiny(num_envs=3)
+    one = ImitationConfig(rounds=1, steps_per_round=20, updates_per_round=200, batch_size=32)
+    imitate(config, one, tmp_path / "one", progress=False)
+    # round 0 is driven by the expert alone: replay it to get the student's training data back
+    env = _make_runner(config, None, env_seed=config.seed).env.env
+    obs, _ = env.reset()
+    expert = PrivilegedExpert(env)
+    frames, labels = [], []
+    for _ in range(one.steps_per_round):
+        frames.append(obs.copy())
+        labels.append(expert.act())
+        obs, *_ = env.step(labels[-1])
+    x = torch.from_numpy(np.concatenate(frames)).float() / 255.0
+    y = np.concatenate(labels)
+    student, _, _ = policy_from_checkpoint(tmp_path / "one" / "model_0.pt")
+    with torch.no_grad():
+        error = float(((student.forward_coarse(x).numpy() - y) ** 2).mean())
+    assert (y ** 2).mean() > 0.01  # the expert did more than walk straight
+    assert error < 0.3 * float((y ** 2).mean())  # far better than a network that outputs 0
+
+
+def test_checkpoint_exports_and_ppo_fine_tunes_it(imitation_run: Path, tmp_path: Path) -> None:
+    pt, onnx_path = export_checkpoint(imitation_run / "model_2.pt", tmp_path / "student")
+    policy = load_policy(pt)
+    act = policy.act(np.zeros((2, 9, 200, 200), dtype=np.uint8))
+    assert act.shape == (2, 3) and (np.abs(act) <= 1.0).all() and onnx_path.is_file()
+    result = train(tiny(num_envs=3, max_iterations=4, init_from=str(imitation_run / "model_2.pt")),
+                   tmp_path / "ppo", progress=False)
+    assert result.checkpoint.name == "model_3.pt"
+
+
+def test_refusals(imitation_run: Path) -> None:
+    with pytest.raises(CheckpointError, match="already holds checkpoints"):
+        imitate(tiny(num_envs=3), TINY_IMITATION, imitation_run, progress=False)
+    with pytest.raises(ValueError, match="rounds must be at least 1"):
+        ImitationConfig(rounds=0)
+    with pytest.raises(ValueError, match="expert_share_decay"):
+        ImitationConfig(expert_share_decay=1.5)
+
+
+def test_cli_imitate_refuses_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from milo.cli import build_parser
+
+    args = build_parser().parse_args(["train", "--imitate", "--resume", "--run-dir", str(tmp_path / "x")])
+    assert _run(args) == 2
+    assert "cannot --resume" in capsys.readouterr().err
+
+
+def test_discounted_returns_cut_at_episode_ends() -> None:
+    rewards = np.array([[1.0], [1.0], [1.0]], dtype=np.float32)
+    dones = np.array([[0.0], [1.0], [0.0]], dtype=np.float32)
+    out = discounted_returns(rewards, dones, np.array([10.0]), gamma=0.5)
+    np.testing.assert_allclose(out[:, 0], [1.5, 1.0, 6.0])
