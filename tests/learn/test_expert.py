@@ -69,4 +69,5 @@ def test_expert_config_is_checked() -> None:
         ExpertConfig(horizon_steps=4, hold_steps=5)
     with pytest.raises(ValueError, match="yaw_actions"):
         ExpertConfig(yaw_actions=(0.0, 1.5))
-    assert ExpertConfig(forward_actions=(0.0,), lateral_actions=(0.0, 1.0), yaw_actions=(0.0,)).candidates().shape == (2, 3)
+    small = ExpertConfig(forward_actions=(0.0,), lateral_actions=(0.0, 1.0), yaw_actions=(0.0,))
+    assert small.candidates().shape == (2, 3)
