@@ -60,3 +60,10 @@ def test_cli_eval_only_reports_both_pedestrian_variants(tiny_export: tuple[Path,
     out = json.loads(capsys.readouterr().out)
     assert out["give_way"]["episodes"] == 3 and out["give_way"]["pedestrians_give_way"]
     assert not out["blind_pedestrians"]["pedestrians_give_way"]
+
+
+def test_cli_eval_only_expert_runs_the_privileged_planner(capsys: pytest.CaptureFixture) -> None:
+    assert main(["train", "--eval-only", "expert", "--eval-episodes", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["policy"] == "expert" and out["give_way"]["episodes"] == 2
+    assert out["give_way"]["mean_forward_mps"] < 0.9  # it slows down where the default walk would not

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from milo.geometry import integrate_twist
+from milo.learn.evaluate import ZeroPolicy, evaluate
 from milo.learn.expert import ExpertConfig, PrivilegedExpert
 from milo.sim.env import make_vec_env
-from milo.sim.rewards import SERIOUS_COLLISIONS
 
 
 def test_probe_contacts_predicts_what_step_reports() -> None:
@@ -39,29 +39,21 @@ def test_probe_contacts_refuses_wrong_shapes() -> None:
         env.probe_contacts(np.zeros((2, 4, 3)), np.zeros(3))
 
 
-def _collision_free_share(act, env) -> float:
-    """Share of every env's first episode without a wall, obstacle or pedestrian contact."""
-    hit = np.zeros(env.num_envs, dtype=bool)
-    live = np.ones(env.num_envs, dtype=bool)
-    while live.any():
-        _, _, terminated, truncated, info = env.step(act())
-        hit |= live & info["collisions"][:, list(SERIOUS_COLLISIONS)].any(axis=1)
-        live &= ~(terminated | truncated)
-    return float(1.0 - hit.mean())
-
-
 def test_expert_drives_far_better_than_walking_straight() -> None:
-    n = 10
-    straight = make_vec_env(n, seed=5, obs_size_px=40, episode_steps=60)
-    straight.reset()
-    zero = np.zeros((n, 3), dtype=np.float32)
-    baseline = _collision_free_share(lambda: zero, straight)
-    env = make_vec_env(n, seed=5, obs_size_px=40, episode_steps=60)
+    # evaluate() hands the expert its env (attach); the same episodes for both
+    straight = evaluate(ZeroPolicy(), num_episodes=10, seed=5, obs_size_px=40)
+    expert = evaluate(PrivilegedExpert(), num_episodes=10, seed=5, obs_size_px=40)
+    assert expert.success_rate >= max(0.8, straight.success_rate + 0.3)
+    assert expert.mean_forward_mps >= 0.7
+
+
+def test_expert_acts_in_the_action_box_and_needs_an_env() -> None:
+    env = make_vec_env(3, seed=1, obs_size_px=40)
     env.reset()
-    expert = PrivilegedExpert(env)
-    first = expert.act()
-    assert first.shape == (n, 3) and first.dtype == np.float32 and (np.abs(first) <= 1.0).all()
-    assert _collision_free_share(expert.act, env) >= max(0.75, baseline + 0.3)
+    first = PrivilegedExpert(env).act()
+    assert first.shape == (3, 3) and first.dtype == np.float32 and (np.abs(first) <= 1.0).all()
+    with pytest.raises(RuntimeError, match="attach"):
+        PrivilegedExpert().act()
 
 
 def test_expert_config_is_checked() -> None:

@@ -125,7 +125,12 @@ def _eval_only(args: argparse.Namespace) -> int:
     from milo.learn.evaluate import evaluate
     from milo.nav.policy import load_policy
 
-    policy = load_policy(args.eval_only)
+    if str(args.eval_only) == "expert":
+        from milo.learn.expert import PrivilegedExpert
+
+        policy = PrivilegedExpert()
+    else:
+        policy = load_policy(args.eval_only)
     n = args.eval_episodes or 500
     out = {"policy": str(args.eval_only),
            "give_way": evaluate(policy, num_episodes=n).to_dict(),
@@ -159,7 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="after training, evaluate on this many held-out generated episodes")
     p.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
                    help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
-                        "with pedestrians giving way and walking blind")
+                        "with pedestrians giving way and walking blind; 'expert': the privileged planner")
     p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
                    help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
     p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")

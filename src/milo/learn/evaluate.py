@@ -26,7 +26,8 @@ integers), and ``numpy.random.SeedSequence`` gives unrelated streams for differe
 
 
 class Actor(Protocol):
-    """What evaluation needs of a policy (``milo.nav.policy.Policy`` is one)."""
+    """What evaluation needs of a policy (``milo.nav.policy.Policy`` is one). An actor with an
+    ``attach(env)`` method is handed the evaluation's env before the first step."""
 
     def act(self, obs: np.ndarray) -> np.ndarray: ...
 
@@ -69,6 +70,9 @@ def evaluate(
     blind = {} if pedestrians_give_way else {"pedestrian_avoidance": None}
     env = make_vec_env(num_envs, seed=seed, viewport_m=viewport_m, obs_size_px=obs_size_px, **blind)
     obs, _ = env.reset()
+    attach = getattr(policy, "attach", None)
+    if attach is not None:  # a privileged actor (milo.learn.expert) reads the env's state
+        attach(env)
     policy.reset()
     n_terms = len(COLLISION_TERMS)
     hit = np.zeros((num_envs, per_env, n_terms), dtype=bool)

@@ -76,13 +76,19 @@ class ExpertConfig:
 class PrivilegedExpert:
     """Drives a ``BatchedGuideDogEnv`` from its state; ``act()`` returns (N, 3) actions in [-1, 1]."""
 
-    def __init__(self, env: BatchedGuideDogEnv, config: ExpertConfig | None = None) -> None:
+    def __init__(self, env: BatchedGuideDogEnv | None = None, config: ExpertConfig | None = None) -> None:
         self.env = env
         self.cfg = config or ExpertConfig()
         self.candidates = self.cfg.candidates()
 
+    def attach(self, env: BatchedGuideDogEnv) -> None:
+        """Drive ``env`` from now on (``milo.learn.evaluate`` attaches the env it builds)."""
+        self.env = env
+
     def costs(self) -> np.ndarray:
         """(N, C) rollout cost of every candidate in every env, from the env's current state."""
+        if self.env is None:
+            raise RuntimeError("PrivilegedExpert has no env: pass one or call attach(env) first")
         env, cfg, cands = self.env, self.cfg, self.candidates
         n, c = env.num_envs, len(cands)
         twist = env.action_to_twist(np.broadcast_to(cands, (n, c, 3)))
