@@ -431,12 +431,15 @@ class BatchedGuideDogEnv:
 
     # -- simulation -----------------------------------------------------------------------
 
+    def _handlers_at(self, poses: np.ndarray, handler_body: np.ndarray) -> np.ndarray:
+        """(M, 3) handler circles (x, y, r) for robot poses (M, 3) and handle offsets (M, 2)."""
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        hx, hy = handler_body[:, 0], handler_body[:, 1]
+        return np.stack([poses[:, 0] + c * hx - s * hy, poses[:, 1] + s * hx + c * hy,
+                         np.full(len(poses), self.cfg.geometry.handler_radius_m)], axis=1)
+
     def _update_agents(self) -> None:
-        c, s = np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2])
-        hx, hy = self.handler_body[:, 0], self.handler_body[:, 1]
-        self.handlers[:, 0] = self.poses[:, 0] + c * hx - s * hy
-        self.handlers[:, 1] = self.poses[:, 1] + s * hx + c * hy
-        self.handlers[:, 2] = self.cfg.geometry.handler_radius_m
+        self.handlers[:] = self._handlers_at(self.poses, self.handler_body)
         self._update_pedestrians()
 
     def _update_pedestrians(self) -> None:
@@ -479,16 +482,18 @@ class BatchedGuideDogEnv:
         )
         out[envs] = sub
 
+    def _reward_patch_px(self) -> int:
+        """Side of the label patch that holds both danger circles and both bodies of every env."""
+        reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
+        return int(math.ceil(2.0 * (max(reach, self.cfg.rewards.outer_radius_m) + 0.1) / self.cfg.reward_patch_res_m))
+
     def reward_features(self) -> tuple[np.ndarray, np.ndarray]:
         """Collision flags (N, 8) in ``COLLISION_TERMS`` order and danger occupancies (N, 2), now."""
         collisions = np.zeros((self.num_envs, 8), dtype=np.uint8)
         occupancy = np.zeros((self.num_envs, 2))
         rc = self.cfg.rewards
-        patch_px = int(math.ceil(2.0 * (rc.outer_radius_m + 0.1) / self.cfg.reward_patch_res_m))
-        reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
-        patch_px = max(patch_px, int(math.ceil(2.0 * (reach + 0.1) / self.cfg.reward_patch_res_m)))
         self._kernels.reward_features(
-            collisions, occupancy, patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
+            collisions, occupancy, self._reward_patch_px(), self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
             self.cfg.map_res_m, self.env_grid, self.poses, self.obstacles, self.n_obstacles, self.peds,
             self.handlers, self._half[0], self._half[1], rc.inner_radius_m, rc.outer_radius_m,
         )
@@ -509,10 +514,7 @@ class BatchedGuideDogEnv:
             raise ValueError(f"poses must be ({n}, K, 3) and ahead_s (K,), got {poses.shape} and {ahead_s.shape}")
         k = poses.shape[1]
         flat = poses.reshape(n * k, 3)
-        c, s = np.cos(flat[:, 2]), np.sin(flat[:, 2])
-        hb = np.repeat(self.handler_body, k, axis=0)
-        handlers = np.stack([flat[:, 0] + c * hb[:, 0] - s * hb[:, 1], flat[:, 1] + s * hb[:, 0] + c * hb[:, 1],
-                             np.full(n * k, self.cfg.geometry.handler_radius_m)], axis=1)
+        handlers = self._handlers_at(flat, np.repeat(self.handler_body, k, axis=0))
         peds = np.zeros((n, k, *self.peds.shape[1:]))
         heading = np.zeros_like(self.ped_heading)
         for j, dt in enumerate(ahead_s):
@@ -521,10 +523,8 @@ class BatchedGuideDogEnv:
         collisions = np.zeros((n * k, 8), dtype=np.uint8)
         occupancy = np.zeros((n * k, 2))
         rc = self.cfg.rewards
-        reach = float(np.linalg.norm(self.handler_body, axis=1).max()) * 0.5 + math.hypot(*self._half)
-        patch_px = int(math.ceil(2.0 * (max(reach, rc.outer_radius_m) + 0.1) / self.cfg.reward_patch_res_m))
         self._kernels.reward_features(
-            collisions, occupancy, patch_px, self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
+            collisions, occupancy, self._reward_patch_px(), self.cfg.reward_patch_res_m, self.grids, self.grid_origins,
             self.cfg.map_res_m, np.repeat(self.env_grid, k), flat, np.repeat(self.obstacles, k, axis=0),
             np.repeat(self.n_obstacles, k), peds.reshape(n * k, *self.peds.shape[1:]), handlers,
             self._half[0], self._half[1], rc.inner_radius_m, rc.outer_radius_m,
