@@ -15,8 +15,11 @@ returns of the same rollouts, so PPO starts from a critic that knows the task. r
 ``Distillation`` needs its teacher to be a network over an observation group and keeps no data
 set between iterations; this teacher is a planner over simulator state.
 
-Episodes end at serious contacts, as in training, so the data cover fresh starts; the share of
-student-driven episodes without such a contact is logged every round as the live quality figure.
+Episodes end at serious contacts, as in training, so the data cover fresh starts. The live
+quality figure, logged every round, is ``student_collision_free``: the share of the episodes that
+ended in the round, among those the student drove at least one step of, without such a contact
+(stochastic in early rounds, where the expert drives most steps; short failed episodes end more
+often, so it reads lower than a per-episode evaluation).
 """
 
 from __future__ import annotations
@@ -129,6 +132,8 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     history_path.write_text("")
     started = time.perf_counter()
     runner.started_s = started
+    hit = np.zeros(n, dtype=bool)  # the env's running episode has had a serious contact
+    by_student = np.zeros(n, dtype=bool)  # the student drove at least one step of it
     bar = tqdm(total=imitation.rounds, disable=not progress, unit="round", dynamic_ncols=True)
     for rnd in range(imitation.rounds):
         t0 = time.perf_counter()
@@ -138,8 +143,6 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         rewards = np.empty((steps, n), dtype=np.float32)
         dones = np.empty((steps, n), dtype=np.float32)
         ended = free = 0
-        hit = np.zeros(n, dtype=bool)
-        by_student = np.zeros(n, dtype=bool)
         for t in range(steps):
             frames[t] = obs
             labels[t] = expert.act()
@@ -173,7 +176,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         runner.current_learning_iteration = rnd
         runner.save(str(run_dir / f"model_{rnd}.pt"), {"imitation": imitation.to_dict(), "imitation_round": rnd})
         bar.update(1)
-        bar.set_postfix(free=f"{row['student_collision_free'] or float('nan'):.2f}", bc=f"{losses['actor_mse']:.3f}")
+        bar.set_postfix(free="-" if not ended else f"{free / ended:.2f}", bc=f"{losses['actor_mse']:.3f}")
     bar.close()
     last = latest_checkpoint(run_dir)
     assert last is not None
