@@ -31,8 +31,10 @@ class ExpertConfig:
 
     Measured on 100 validation episodes (seed 2000003, pedestrians giving way), collision-free:
     horizon 8 held throughout 86 %, 10 held 89 %, 12 held 6 then straight 91 %, 12 held 4 then
-    straight 93 % (the default); checking every 2nd step of a 12- or 16-step horizon missed thin
-    obstacles (79-82 %).
+    straight 93 % (a prototype whose danger-circle patch was cut to the bodies' reach), 94 % for
+    the default here; checking every 2nd step of a 12- or 16-step horizon missed thin obstacles
+    (79-82 %). The default on the 500 held-out episodes: 93.2 %, blind pedestrians 89.6 %, at
+    0.83 m/s (``policies/README.md``).
     """
 
     forward_actions: tuple[float, ...] = (0.0, -0.6, -1.0)

@@ -1,10 +1,12 @@
 """DAgger: distil the privileged expert (``milo.learn.expert``) into the onboard CNN policy.
 
 PPO alone on two CPU cores plateaued at ~70 % collision-free held-out episodes within 90 min;
-the privileged expert reaches ~94 % on validation episodes. Imitation turns that into the same
-network PPO trains (rsl-rl's ``CNNModel`` built from the ``TrainConfig``), so the result is an
-ordinary training checkpoint: ``milo train --export-only`` exports it and ``milo train
---init-from`` fine-tunes it with PPO.
+the privileged expert passes 93.2 % of them. Imitation turns the expert into the same network
+PPO trains (rsl-rl's ``CNNModel`` built from the ``TrainConfig``), so the result is an ordinary
+training checkpoint: ``milo train --export-only`` exports it and ``milo train --init-from``
+fine-tunes it with PPO. Measured on this machine it learned more slowly than PPO (the defaults:
+53 % of 200 validation episodes after 33 min, PPO from scratch ~65 %; PPO fine-tuning from there
+stayed below PPO from scratch; ``policies/README.md``), so it is an option, not the default.
 
 Each round the envs run for ``steps_per_round`` steps, each step driven by the expert with
 probability ``expert_share_decay ** round`` (round 0: the expert alone) and by the student's mean
