@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from milo.geometry import integrate_twist
+from milo.learn.config import ExpertConfig
 from milo.learn.evaluate import ZeroPolicy, evaluate
-from milo.learn.expert import ExpertConfig, PrivilegedExpert
+from milo.learn.expert import PrivilegedExpert
 from milo.sim.env import make_vec_env
 
 

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from milo.learn.cli import _run
-from milo.learn.imitate import ImitationConfig, discounted_returns, imitate
+from milo.learn.config import ImitationConfig
+from milo.learn.imitate import discounted_returns, imitate
 from milo.learn.train import CheckpointError, export_checkpoint, read_checkpoint, train
 from milo.nav.policy import load_policy
 

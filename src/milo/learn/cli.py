@@ -43,7 +43,7 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
-    from milo.learn.imitate import ImitationConfig
+    from milo.learn.config import ImitationConfig
 
     hints = typing.get_type_hints(ImitationConfig)
     group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
@@ -54,7 +54,7 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _imitation_config(args: argparse.Namespace) -> object:
-    from milo.learn.imitate import ImitationConfig
+    from milo.learn.config import ImitationConfig
 
     names = {f.name for f in dataclasses.fields(ImitationConfig)}
     return ImitationConfig(**{k.removeprefix("imitation_"): v for k, v in vars(args).items()

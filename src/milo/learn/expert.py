@@ -15,64 +15,12 @@ so it cannot run on the robot; ``milo.learn.imitate`` distils it into the onboar
 
 from __future__ import annotations
 
-import itertools
-from dataclasses import dataclass
-
 import numpy as np
 
 from milo.geometry import integrate_twist
+from milo.learn.config import ExpertConfig
 from milo.sim.env import BatchedGuideDogEnv
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
-
-
-@dataclass(frozen=True, kw_only=True)
-class ExpertConfig:
-    """Candidate commands and rollout costs of ``PrivilegedExpert``.
-
-    Measured on 100 validation episodes (seed 2000003, pedestrians giving way), collision-free:
-    horizon 8 held throughout 86 %, 10 held 89 %, 12 held 6 then straight 91 %, 12 held 4 then
-    straight 93 % (a prototype whose danger-circle patch was cut to the bodies' reach), 94 % for
-    the default here; checking every 2nd step of a 12- or 16-step horizon missed thin obstacles
-    (79-82 %). The default on the 500 held-out episodes: 93.2 %, blind pedestrians 89.6 %, at
-    0.83 m/s (``policies/README.md``).
-    """
-
-    forward_actions: tuple[float, ...] = (0.0, -0.6, -1.0)
-    """Normalised forward actions tried (0 = the default walking speed, -1 = slowest)."""
-    lateral_actions: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
-    yaw_actions: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
-    horizon_steps: int = 12
-    """Rollout length in policy steps (12 = 3 s, ~2.7 m at the default speed)."""
-    hold_steps: int = 4
-    """Steps a candidate's lateral and yaw command is held; after that the rollout goes straight
-    at the candidate's forward speed (a turn held for 3 s would curl far off any path)."""
-    discount: float = 0.9
-    """Per-step weight of later contacts: a contact soon costs more than one late."""
-    contact_cost: float = 100.0
-    """Cost of a predicted wall, obstacle or pedestrian contact of robot or handler, per step."""
-    robot_offroad_cost: float = 3.0
-    handler_offroad_cost: float = 1.5
-    inner_danger_cost: float = 2.0
-    """Times the occupancy of the paper's inner safety circle (0.6 m around the pair's middle)."""
-    slow_cost: float = 1.5
-    """Times |forward action|: walking slower than the default costs a little."""
-    turn_cost: float = 0.3
-    """Times the squared lateral and yaw actions."""
-    change_cost: float = 0.3
-    """Times the squared change from the previous action (smoothness)."""
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.hold_steps <= self.horizon_steps:
-            raise ValueError(f"need 1 <= hold_steps <= horizon_steps, got {self.hold_steps} and {self.horizon_steps}")
-        for name in ("forward_actions", "lateral_actions", "yaw_actions"):
-            values = getattr(self, name)
-            if not values or any(abs(v) > 1.0 for v in values):
-                raise ValueError(f"{name} must be non-empty normalised actions in [-1, 1], got {values}")
-
-    def candidates(self) -> np.ndarray:
-        """(C, 3) float32 candidate actions."""
-        grid = itertools.product(self.forward_actions, self.lateral_actions, self.yaw_actions)
-        return np.array(list(grid), dtype=np.float32)
 
 
 class PrivilegedExpert:

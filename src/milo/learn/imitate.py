@@ -26,10 +26,8 @@ often, so it reads lower than a per-episode evaluation).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,40 +35,11 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from milo.learn.config import TrainConfig, json_ready
-from milo.learn.expert import ExpertConfig, PrivilegedExpert
+from milo.learn.config import ImitationConfig, TrainConfig
+from milo.learn.expert import PrivilegedExpert
 from milo.learn.rsl_env import OBS_GROUP
 from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint
 from milo.sim.rewards import SERIOUS_COLLISIONS
-
-
-@dataclass(frozen=True, kw_only=True)
-class ImitationConfig:
-    """DAgger schedule and student optimisation."""
-
-    rounds: int = 40
-    steps_per_round: int = 128
-    """Steps of every env per round (16 envs: 2,048 labelled states)."""
-    expert_share_decay: float = 0.5
-    """Probability that the expert, not the student, drives a step: ``decay ** round``."""
-    updates_per_round: int = 300
-    batch_size: int = 256
-    learning_rate: float = 1e-3
-    max_frames: int = 150_000
-    """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
-    critic_weight: float = 0.1
-    """Weight of the critic's return regression beside the actor's imitation loss."""
-    expert: ExpertConfig = field(default_factory=ExpertConfig)
-
-    def __post_init__(self) -> None:
-        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"ImitationConfig.{name} must be at least 1, got {getattr(self, name)}")
-        if not 0.0 <= self.expert_share_decay <= 1.0:
-            raise ValueError(f"ImitationConfig.expert_share_decay must be in [0, 1], got {self.expert_share_decay}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return json_ready(dataclasses.asdict(self))
 
 
 class _Dataset:
