@@ -9,7 +9,7 @@ kernel (``BatchedGuideDogEnv.probe_contacts``, pedestrians moved along their rou
 the first command of the cheapest rollout. It is receding-horizon model-predictive control with a
 perfect model, except for the pedestrians' give-way reaction, which it does not predict.
 
-It is slow (a few hundred env steps per second on two cores) and needs the simulator's state,
+It is slow (about 100 env steps per second on two cores, measured) and needs the simulator's state,
 so it cannot run on the robot; ``milo.learn.imitate`` distils it into the onboard CNN policy.
 """
 
