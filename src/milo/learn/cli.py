@@ -22,6 +22,9 @@ import sys
 import typing
 from pathlib import Path
 
+if typing.TYPE_CHECKING:
+    from milo.learn.config import ImitationConfig
+
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import TrainConfig
@@ -53,7 +56,7 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
                                type=hints[f.name], default=argparse.SUPPRESS, help=f"default {f.default}")
 
 
-def _imitation_config(args: argparse.Namespace) -> object:
+def _imitation_config(args: argparse.Namespace) -> ImitationConfig:
     from milo.learn.config import ImitationConfig
 
     names = {f.name for f in dataclasses.fields(ImitationConfig)}

@@ -33,34 +33,38 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 
 from milo.learn.config import ImitationConfig, TrainConfig
 from milo.learn.expert import PrivilegedExpert
-from milo.learn.rsl_env import OBS_GROUP
+from milo.learn.rsl_env import bev_observations
 from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint
 from milo.sim.rewards import SERIOUS_COLLISIONS
 
 
 class _Dataset:
-    """Aggregated (observation, expert action, return) triples, oldest dropped past ``cap``."""
+    """Aggregated (observation, expert action, return) triples in a ring of ``cap`` frames: past
+    it the oldest frames are overwritten."""
 
     def __init__(self, cap: int) -> None:
         self.cap = cap
-        self.obs: list[np.ndarray] = []
-        self.actions: list[np.ndarray] = []
-        self.returns: list[np.ndarray] = []
+        self.size = 0
+        self._next = 0
+        self.obs: np.ndarray | None = None
+        self.actions = np.empty((cap, 3), dtype=np.float32)
+        self.returns = np.empty(cap, dtype=np.float32)
 
     def add(self, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray) -> None:
-        self.obs.append(obs)
-        self.actions.append(actions)
-        self.returns.append(returns)
-        while sum(len(a) for a in self.actions) - len(self.actions[0]) >= self.cap:
-            for part in (self.obs, self.actions, self.returns):
-                part.pop(0)
+        if self.obs is None:
+            self.obs = np.empty((self.cap, *obs.shape[1:]), dtype=obs.dtype)
+        rows = (self._next + np.arange(len(obs))) % self.cap
+        self.obs[rows], self.actions[rows], self.returns[rows] = obs, actions, returns
+        self._next = int(rows[-1] + 1) % self.cap
+        self.size = min(self.size + len(obs), self.cap)
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return np.concatenate(self.obs), np.concatenate(self.actions), np.concatenate(self.returns)
+    def sample(self, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        assert self.obs is not None
+        idx = rng.integers(0, self.size, batch)
+        return self.obs[idx], self.actions[idx], self.returns[idx]
 
 
 def discounted_returns(rewards: np.ndarray, dones: np.ndarray, bootstrap: np.ndarray, gamma: float) -> np.ndarray:
@@ -118,7 +122,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
             frames[t] = obs
             labels[t] = expert.act()
             with torch.no_grad():
-                student = actor(_wrap(obs)).clamp(-1.0, 1.0).numpy()
+                student = actor(bev_observations(obs)).clamp(-1.0, 1.0).numpy()
             use_expert = rng.random(n) < share
             by_student |= ~use_expert
             obs, reward, terminated, truncated, info = env.step(np.where(use_expert[:, None], labels[t], student))
@@ -131,7 +135,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
             hit[done], by_student[done] = False, False
         collect_s = time.perf_counter() - t0
         with torch.no_grad():
-            bootstrap = critic(_wrap(obs)).squeeze(-1).numpy()
+            bootstrap = critic(bev_observations(obs)).squeeze(-1).numpy()
         # a step-limit end is cut like a terminal one (its successor is the next episode's first
         # state): a small bias in the last ~1/(1 - gamma) steps of such episodes
         returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
@@ -139,7 +143,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         t1 = time.perf_counter()
         losses = _fit(actor, critic, optimizer, data, imitation, rng)
         row = {"round": rnd, "wall_s": time.perf_counter() - started, "expert_share": share,
-               "frames": sum(len(a) for a in data.actions), "collect_s": collect_s,
+               "frames": data.size, "collect_s": collect_s,
                "fit_s": time.perf_counter() - t1, "student_episodes": ended,
                "student_collision_free": free / ended if ended else None, **losses}
         with history_path.open("a") as f:
@@ -156,23 +160,17 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
                        final_metrics=row)
 
 
-def _wrap(obs: np.ndarray) -> TensorDict:
-    t = torch.from_numpy(np.ascontiguousarray(obs)).float().div_(255.0)
-    return TensorDict({OBS_GROUP: t}, batch_size=[len(obs)])
-
-
 def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Dataset, cfg: ImitationConfig,
          rng: np.random.Generator) -> dict[str, float]:
     """``updates_per_round`` Adam steps on random mini-batches of the whole data set."""
-    obs, actions, returns = data.arrays()
     actor.train()
     critic.train()
     a_sum = c_sum = 0.0
     for _ in range(cfg.updates_per_round):
-        idx = rng.integers(0, len(obs), cfg.batch_size)
-        batch = _wrap(obs[idx])
-        a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions[idx]))
-        c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns[idx]))
+        obs, actions, returns = data.sample(rng, cfg.batch_size)
+        batch = bev_observations(obs)
+        a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions))
+        c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns))
         optimizer.zero_grad()
         (a_loss + cfg.critic_weight * c_loss).backward()
         optimizer.step()

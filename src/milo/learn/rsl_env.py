@@ -26,6 +26,12 @@ from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 OBS_GROUP = "bev"
 
 
+def bev_observations(obs: np.ndarray, device: str | torch.device = "cpu") -> TensorDict:
+    """(N, 9, H, W) uint8 BEV stacks -> the policy's input: one float32 group scaled to [0, 1]."""
+    t = torch.from_numpy(np.ascontiguousarray(obs)).to(device, dtype=torch.float32).div_(255.0)
+    return TensorDict({OBS_GROUP: t}, batch_size=[len(obs)], device=device)
+
+
 class RslGuideDogEnv(VecEnv):
     """rsl-rl view of a ``BatchedGuideDogEnv`` (which must autoreset)."""
 
@@ -57,8 +63,7 @@ class RslGuideDogEnv(VecEnv):
         self.env.steps[:] = np.asarray(value.detach().cpu(), dtype=np.int64).clip(0, self.max_episode_length - 1)
 
     def _wrap(self, obs: np.ndarray) -> TensorDict:
-        t = torch.from_numpy(obs).to(self.device, dtype=torch.float32).div_(255.0)
-        return TensorDict({OBS_GROUP: t}, batch_size=[self.num_envs], device=self.device)
+        return bev_observations(obs, self.device)
 
     def get_observations(self) -> TensorDict:
         if self._obs is None:

@@ -515,11 +515,13 @@ class BatchedGuideDogEnv:
         k = poses.shape[1]
         flat = poses.reshape(n * k, 3)
         handlers = self._handlers_at(flat, np.repeat(self.handler_body, k, axis=0))
-        peds = np.zeros((n, k, *self.peds.shape[1:]))
+        times, which = np.unique(ahead_s, return_inverse=True)
+        placed = np.zeros((n, len(times), *self.peds.shape[1:]))
         heading = np.zeros_like(self.ped_heading)
-        for j, dt in enumerate(ahead_s):
+        for j, dt in enumerate(times):
             _pedestrian_positions(self.t_s + dt, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius,
-                                  self.ped_lateral, peds[:, j], heading)
+                                  self.ped_lateral, placed[:, j], heading)
+        peds = placed[:, which]
         collisions = np.zeros((n * k, 8), dtype=np.uint8)
         occupancy = np.zeros((n * k, 2))
         rc = self.cfg.rewards
