@@ -40,7 +40,8 @@ def test_round_trip_and_differences() -> None:
 
 @pytest.mark.parametrize("bad", [{"obs_size_px": 30}, {"obs_size_px": 25}, {"schedule": "cosine"}, {"num_envs": 0},
                                  {"cnn_padding": "same"}, {"cnn_padding": "zeros", "obs_size_px": 7},
-                                 {"num_envs": 3, "num_steps_per_env": 3}])
+                                 {"num_envs": 3, "num_steps_per_env": 3}, {"obstacle_count_range": (3, 1)},
+                                 {"obstacle_count_range": (-1, 2)}, {"obstacle_count_range": (1, 2, 3)}])
 def test_invalid_configs_are_refused(bad: dict) -> None:
     with pytest.raises(ValueError):
         TrainConfig(**bad)
@@ -91,3 +92,20 @@ def test_training_pedestrian_mix_reaches_the_generated_worlds() -> None:
     assert yielding.ped_gives_way.any() and blind.ped_radius.any() and not blind.ped_gives_way.any()
     with pytest.raises(ValueError, match="pedestrian_give_way_prob"):
         TrainConfig(pedestrian_give_way_prob=-0.1)
+
+
+def test_training_obstacle_density_reaches_the_generated_worlds() -> None:
+    from milo.learn.train import _make_runner
+
+    small = {"num_envs": 8, "num_steps_per_env": 4, "num_mini_batches": 1}
+    default = _make_runner(TrainConfig(**small), None, env_seed=0).env.env
+    dense = _make_runner(TrainConfig(**small, obstacle_count_range=(10, 10)), None, env_seed=0).env.env
+    assert default.n_obstacles.max() <= 6
+    assert dense.n_obstacles.min() >= 7  # a placement may fail near the spawn point, rarely 4 of 10
+    assert dense.n_obstacles.mean() > default.n_obstacles.mean() + 4
+
+
+def test_linear_schedule_falls_to_zero_at_the_last_iteration() -> None:
+    config = TrainConfig(schedule="linear", learning_rate=4e-4, max_iterations=4)
+    assert config.rsl_rl_cfg()["algorithm"]["schedule"] == "fixed"  # milo sets the rate, not rsl-rl
+    assert [config.learning_rate_after(it) for it in range(4)] == pytest.approx([3e-4, 2e-4, 1e-4, 0.0])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -81,3 +82,14 @@ def test_init_from_continues_another_runs_networks_under_a_changed_config(tiny_r
     assert [it for it, _ in run_checkpoints(tmp_path / "child")] == [0, 1, 2]
     with pytest.raises(CheckpointError, match=r"same networks.*actor_hidden_dims"):
         train(tiny(actor_hidden_dims=(8,), init_from=str(parent), max_iterations=3), tmp_path / "bad", progress=False)
+
+
+def test_linear_schedule_reaches_the_optimizer_and_survives_resume(tmp_path: Path) -> None:
+    config = tiny(schedule="linear", learning_rate=4e-4, max_iterations=2)
+    train(config, tmp_path / "lin", progress=False)
+    train(dataclasses.replace(config, max_iterations=4), tmp_path / "lin", resume=True, progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "lin" / "metrics.jsonl").read_text().splitlines()]
+    # iterations 0-1 under max_iterations 2; the resumed 2-3 under 4, from where that line stands
+    assert [r["learning_rate"] for r in rows] == pytest.approx([4e-4, 2e-4, 2e-4, 1e-4])
+    optimizer = read_checkpoint(tmp_path / "lin" / "model_3.pt")["optimizer_state_dict"]
+    assert optimizer["param_groups"][0]["lr"] == 0.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import imageio.v2 as imageio
 
 from milo.cli import main
+from milo.sim import TERMS
 from milo.sim.demo import run_demo
 
 
@@ -14,7 +15,7 @@ def test_demo_writes_a_gif_and_reports_every_reward_term(tmp_path):
     assert len(frames) == 4 and frames[0].shape[1] == 3 * 400
     assert len(report["episodes"]) == 3
     for ep in report["episodes"]:
-        assert len(ep["reward_terms"]) == 14
+        assert len(ep["reward_terms"]) == len(TERMS)
         assert abs(ep["return"] - sum(ep["reward_terms"].values())) < 1e-6
 
 

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from milo.sim import make_vec_env
+from milo.sim import TERMS, make_vec_env
 
 
 def _rollout(seed: int, steps: int = 130, n: int = 4) -> list[np.ndarray]:
@@ -37,7 +37,7 @@ def test_shapes_and_dtypes():
     assert reward.shape == (3,) and reward.dtype == np.float32
     assert terminated.dtype == bool and truncated.dtype == bool
     assert info["collisions"].shape == (3, 8)
-    assert len(info["reward_terms"]) == 14
+    assert len(info["reward_terms"]) == len(TERMS)
 
 
 def test_episodes_truncate_at_100_steps_and_autoreset_redraws_the_world():

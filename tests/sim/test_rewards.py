@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from milo.geometry import GO2
-from milo.sim import COLLISION_TERMS, TERMS, RewardConfig, make_vec_env
+from milo.sim import COLLISION_TERMS, PAPER_TERMS, SERIOUS_COLLISIONS, TERMS, RewardConfig, make_vec_env
 from milo.world.model import Obstacle, PedestrianTrack
 
 PAPER = {"coll_off": -0.1, "coll_wall": -4.0, "coll_obst": -2.0, "coll_ped": -3.0}
@@ -32,7 +32,7 @@ def _handler_body(offset=0.8, elevation=0.5, length=1.0):
 
 def test_coefficients_are_the_papers():
     c = RewardConfig().coeffs
-    assert set(c) == set(TERMS) and len(TERMS) == 14
+    assert set(c) == set(TERMS) and len(PAPER_TERMS) == 14 and TERMS == (*PAPER_TERMS, "ahead_contact")
     for name in COLLISION_TERMS:
         assert c[name] == PAPER[name.rsplit("_", 1)[0]]
     assert (c["vel"], c["lat"], c["yaw"], c["jerk"], c["inner_danger"], c["outer_danger"]) == (
@@ -128,3 +128,45 @@ def test_velocity_lateral_yaw_and_jerk_terms(exact_config, straight_world):
     a1 = np.array([[0.0, -0.5, -0.4]], np.float32)
     _, _, _, _, info = env.step(a1)
     assert info["reward_terms"]["jerk"][0] == pytest.approx(-0.1 * (1.0 + 1.0))
+
+
+def _ahead_env(coeff: float, seed: int = 3) -> object:
+    coeffs = {**RewardConfig().coeffs, "ahead_contact": coeff}
+    # blind pedestrians walk their routes, so the look-ahead knows where they will be
+    env = make_vec_env(16, seed=seed, obs_size_px=40, pedestrian_avoidance=None, autoreset=False,
+                       rewards=RewardConfig(coeffs=coeffs))
+    env.reset()
+    return env
+
+
+def test_ahead_contact_is_off_by_default_so_the_papers_reward_is_unchanged() -> None:
+    assert RewardConfig().coeffs["ahead_contact"] == 0.0
+    env = _ahead_env(0.0)
+    for _ in range(10):
+        _, reward, _, _, info = env.step(np.zeros((16, 3), np.float32))
+        assert not info["reward_raw"]["ahead_contact"].any()
+        np.testing.assert_allclose(reward, sum(info["reward_terms"][n] for n in PAPER_TERMS), rtol=1e-5)
+
+
+def test_ahead_contact_foretells_the_contacts_of_walking_straight_on() -> None:
+    # walking straight at the default speed, the look-ahead at 0.5 / 1.0 / 1.5 s (2 / 4 / 6 steps)
+    # must equal the share of those later steps at which a serious contact really happens
+    env = _ahead_env(-3.0)
+    dt = env.cfg.dt_s
+    lags = [round(h / dt) for h in env.cfg.rewards.ahead_horizons_s]
+    ahead, contact = [], []
+    for _ in range(60):
+        _, reward, _, _, info = env.step(np.zeros((16, 3), np.float32))
+        ahead.append(info["reward_raw"]["ahead_contact"])
+        contact.append(info["collisions"][:, list(SERIOUS_COLLISIONS)].any(axis=1))
+        np.testing.assert_allclose(info["reward_terms"]["ahead_contact"], -3.0 * ahead[-1], rtol=1e-6)
+    ahead_a, contact_a = np.array(ahead), np.array(contact, dtype=float)
+    t = np.arange(len(ahead) - max(lags))
+    foretold = np.mean([contact_a[t + lag] for lag in lags], axis=0)
+    assert (foretold > 0).sum() >= 10  # the straight walks do run into things
+    assert np.mean(np.isclose(ahead_a[t], foretold)) >= 0.99
+
+
+def test_ahead_horizons_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="ahead_horizons_s"):
+        RewardConfig(ahead_horizons_s=(0.5, 0.0))

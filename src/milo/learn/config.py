@@ -63,6 +63,9 @@ smallest divisor of 200 above it."""
 CNN_PADDINGS: tuple[str, ...] = ("none", "zeros")
 """rsl-rl ``CNN`` padding modes a run may choose (``TrainConfig.cnn_padding``)."""
 
+SCHEDULES: tuple[str, ...] = ("fixed", "adaptive", "linear")
+"""Learning-rate schedules a run may choose (``TrainConfig.schedule``)."""
+
 RESUME_FREE_FIELDS: frozenset[str] = frozenset({"max_iterations", "time_budget_s", "checkpoint_interval_iters",
                                                 "figure_interval_iters"})
 """Fields a resumed run may change; any other difference is refused."""
@@ -96,6 +99,9 @@ class TrainConfig:
     """Share of generated pedestrians that step aside in training (``WorldGenConfig.give_way_prob``);
     below 1.0 the policy also meets people who walk blind, the harder held-out variant. Measured:
     continuing milo_cnn_v3 (5 epochs) for 30 min at 0.5 made both variants worse (``policies/README.md``)."""
+    obstacle_count_range: tuple[int, int] = (0, 6)
+    """Obstacles per generated training world (``WorldGenConfig.obstacle_count_range``); the
+    held-out and validation episodes always use the generator's default (0-6)."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
@@ -115,7 +121,10 @@ class TrainConfig:
     learning_rate: float = 3e-4
     """Initial Adam learning rate (paper 3e-4; rsl-rl default 1e-3)."""
     schedule: str = "fixed"
-    """``"fixed"`` or ``"adaptive"`` (KL-driven, rsl-rl's default; see the module docstring)."""
+    """``"fixed"``, ``"adaptive"`` (KL-driven, rsl-rl's default; see the module docstring) or
+    ``"linear"``: the rate falls linearly from ``learning_rate`` to 0 at ``max_iterations`` (set
+    by milo after each iteration; rsl-rl itself runs it as ``"fixed"``), so a run meant to end on
+    ``time_budget_s`` should set ``max_iterations`` to about what the budget fits."""
     desired_kl: float = 0.01
     clip_param: float = 0.2
     num_learning_epochs: int = 3
@@ -176,8 +185,10 @@ class TrainConfig:
         self.reward_overrides()  # validates names and numbers
         if not 0.0 <= self.pedestrian_give_way_prob <= 1.0:
             raise ValueError(f"pedestrian_give_way_prob must be in [0, 1], got {self.pedestrian_give_way_prob}")
-        if self.schedule not in ("adaptive", "fixed"):
-            raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if len(self.obstacle_count_range) != 2 or not 0 <= self.obstacle_count_range[0] <= self.obstacle_count_range[1]:
+            raise ValueError(f"obstacle_count_range must be (low, high) with 0 <= low <= high, got {self.obstacle_count_range}")
         for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
                      "num_threads", "checkpoint_interval_iters", "figure_interval_iters"):
             if getattr(self, name) < 1:
@@ -225,6 +236,10 @@ class TrainConfig:
         a, b = self.to_dict(), other.to_dict()
         return [f"{k}: {a[k]!r} -> {b[k]!r}" for k in a if k not in ignore and a[k] != b[k]]
 
+    def learning_rate_after(self, iteration: int) -> float:
+        """The rate for the iteration after ``iteration`` (0-based) under the ``"linear"`` schedule."""
+        return self.learning_rate * max(0.0, 1.0 - (iteration + 1) / self.max_iterations)
+
     def rsl_rl_cfg(self) -> dict[str, Any]:
         """The ``train_cfg`` dict for rsl-rl's ``OnPolicyRunner`` (a fresh copy each call, because
         rsl-rl pops keys out of the dict it is given)."""
@@ -237,7 +252,7 @@ class TrainConfig:
             "algorithm": {
                 "class_name": "PPO",
                 "learning_rate": self.learning_rate,
-                "schedule": self.schedule,
+                "schedule": "fixed" if self.schedule == "linear" else self.schedule,
                 "desired_kl": self.desired_kl,
                 "clip_param": self.clip_param,
                 "num_learning_epochs": self.num_learning_epochs,

@@ -144,9 +144,18 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
     env = RslGuideDogEnv(make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
                                       obs_size_px=config.obs_size_px, rewards=training_rewards(config),
                                       terminate_on=training_terminations(config),
-                                      world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob)))
+                                      world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
+                                                            obstacle_count_range=config.obstacle_count_range)))
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both model summaries
         return MiloRunner(env, config.rsl_rl_cfg(), log_dir=None if run_dir is None else str(run_dir), device="cpu")
+
+
+def set_learning_rate(runner: Any, rate: float) -> None:
+    """Set the PPO learning rate for the next update (rsl-rl reads ``alg.learning_rate`` only
+    under its adaptive schedule; the optimizer's groups are what the step uses)."""
+    runner.alg.learning_rate = rate
+    for group in runner.alg.optimizer.param_groups:
+        group["lr"] = rate
 
 
 def _iteration_means(runner: Any) -> dict[str, float]:
@@ -248,6 +257,8 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
     runner.wall_s_before = wall_before
     if resume or parent is not None:
         runner.load(str(ckpt if resume else parent))
+    if config.schedule == "linear":  # on resume: the rate of this config's schedule, not the saved one
+        set_learning_rate(runner, config.learning_rate_after(start_it - 1))
     history_path = run_dir / "metrics.jsonl"
     history = _read_history(parent.parent / "metrics.jsonl" if parent is not None else history_path, start_it - 1)
     history_path.write_text("".join(json.dumps(r) + "\n" for r in history))
@@ -280,6 +291,8 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
         bar.set_postfix(ret=f"{means.get('episode/return', float('nan')):.1f}",
                         free=f"{means.get('episode/collision_free', float('nan')):.2f}",
                         fwd=f"{means.get('speed/forward_mps', float('nan')):.2f}", lr=f"{row['learning_rate']:.1e}")
+        if config.schedule == "linear":
+            set_learning_rate(r, config.learning_rate_after(it))
         if config.time_budget_s and row["wall_s"] >= config.time_budget_s:
             raise _BudgetSpent
 

@@ -20,7 +20,7 @@ _EXPORTS = {
     "make_vec_env": "milo.sim.env", "render_world": "milo.sim.env",
     "WorldGenConfig": "milo.sim.generate", "generate_world": "milo.sim.generate",
     "COLLISION_TERMS": "milo.sim.rewards", "SERIOUS_COLLISIONS": "milo.sim.rewards", "TERMS": "milo.sim.rewards",
-    "RewardConfig": "milo.sim.rewards",
+    "PAPER_TERMS": "milo.sim.rewards", "RewardConfig": "milo.sim.rewards",
 }
 
 __all__ = ["ENV_ID", *_EXPORTS]

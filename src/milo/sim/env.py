@@ -560,6 +560,17 @@ class BatchedGuideDogEnv:
                              "actions must be finite and within [-1, 1]")
         return a
 
+    def ahead_contacts(self, forward_mps: np.ndarray) -> np.ndarray:
+        """(N,) share of ``RewardConfig.ahead_horizons_s`` at which robot or handler would touch a
+        wall, obstacle or pedestrian if the robot went straight on at ``forward_mps`` from now."""
+        horizons = np.asarray(self.cfg.rewards.ahead_horizons_s, dtype=np.float64)
+        dist = np.asarray(forward_mps, dtype=np.float64)[:, None] * horizons[None, :]
+        yaw = self.poses[:, 2:3]
+        poses = np.stack([self.poses[:, 0:1] + dist * np.cos(yaw), self.poses[:, 1:2] + dist * np.sin(yaw),
+                          np.broadcast_to(yaw, dist.shape)], axis=-1)
+        flags, _ = self.probe_contacts(poses, horizons)
+        return flags[..., list(SERIOUS_COLLISIONS)].any(axis=-1).mean(axis=1)
+
     def action_to_twist(self, actions: np.ndarray) -> np.ndarray:
         """Normalised actions (N, ..., 3) -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
         lim = self.cfg.limits
@@ -586,7 +597,8 @@ class BatchedGuideDogEnv:
         collisions, occupancy = self.reward_features()
         rc = self.cfg.rewards
         target = self.speed_mps * (rc.vel_target_mps / self.cfg.limits.target_forward_mps)
-        raw = reward_terms(rc, a, self.prev_actions, self.has_prev, twist[:, 0], target, collisions, occupancy)
+        ahead = self.ahead_contacts(twist[:, 0]) if rc.coeffs["ahead_contact"] else None
+        raw = reward_terms(rc, a, self.prev_actions, self.has_prev, twist[:, 0], target, collisions, occupancy, ahead)
         reward, weighted = weigh(rc, raw)
         self.prev_actions[:] = a
         self.has_prev[:] = True
