@@ -32,7 +32,7 @@ def _handler_body(offset=0.8, elevation=0.5, length=1.0):
 
 def test_coefficients_are_the_papers():
     c = RewardConfig().coeffs
-    assert set(c) == set(TERMS) and len(PAPER_TERMS) == 14 and TERMS == (*PAPER_TERMS, "ahead_contact")
+    assert set(c) == set(TERMS) and len(PAPER_TERMS) == 14 and (*PAPER_TERMS, "ahead_contact") == TERMS
     for name in COLLISION_TERMS:
         assert c[name] == PAPER[name.rsplit("_", 1)[0]]
     assert (c["vel"], c["lat"], c["yaw"], c["jerk"], c["inner_danger"], c["outer_danger"]) == (
@@ -156,7 +156,7 @@ def test_ahead_contact_foretells_the_contacts_of_walking_straight_on() -> None:
     lags = [round(h / dt) for h in env.cfg.rewards.ahead_horizons_s]
     ahead, contact = [], []
     for _ in range(60):
-        _, reward, _, _, info = env.step(np.zeros((16, 3), np.float32))
+        info = env.step(np.zeros((16, 3), np.float32))[4]
         ahead.append(info["reward_raw"]["ahead_contact"])
         contact.append(info["collisions"][:, list(SERIOUS_COLLISIONS)].any(axis=1))
         np.testing.assert_allclose(info["reward_terms"]["ahead_contact"], -3.0 * ahead[-1], rtol=1e-6)

@@ -187,8 +187,9 @@ class TrainConfig:
             raise ValueError(f"pedestrian_give_way_prob must be in [0, 1], got {self.pedestrian_give_way_prob}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if len(self.obstacle_count_range) != 2 or not 0 <= self.obstacle_count_range[0] <= self.obstacle_count_range[1]:
-            raise ValueError(f"obstacle_count_range must be (low, high) with 0 <= low <= high, got {self.obstacle_count_range}")
+        counts = self.obstacle_count_range
+        if len(counts) != 2 or not 0 <= counts[0] <= counts[1]:
+            raise ValueError(f"obstacle_count_range must be (low, high) with 0 <= low <= high, got {counts}")
         for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
                      "num_threads", "checkpoint_interval_iters", "figure_interval_iters"):
             if getattr(self, name) < 1:
