@@ -8,8 +8,9 @@ run's networks under a changed config (its time and steps count toward the new r
 ``--eval-only POLICY.pt`` evaluates a policy file on held-out episodes, with pedestrians giving
 way and walking blind. ``--imitate`` trains the same network by DAgger from the privileged
 expert instead of PPO (``milo.learn.imitate``; its ``--imitation-*`` flags), into a new run
-folder whose checkpoints ``--init-from`` can fine-tune with PPO. Heavy imports stay inside the
-functions.
+folder whose checkpoints ``--init-from`` can fine-tune with PPO. ``--pretrain-encoder OUT.pt``
+pretrains the CNN to foretell contacts ahead (``milo.learn.pretrain``, ``EncoderPretrainConfig``
+defaults) for ``--init-encoder OUT.pt``. Heavy imports stay inside the functions.
 """
 
 from __future__ import annotations
@@ -89,6 +90,15 @@ def _run(args: argparse.Namespace) -> int:
         if args.eval_only is not None:
             return _eval_only(args)
         overrides = _overrides(args)
+        if args.pretrain_encoder:
+            from milo.learn.config import EncoderPretrainConfig
+            from milo.learn.pretrain import pretrain_encoder
+
+            enc = pretrain_encoder(TrainConfig(**overrides), EncoderPretrainConfig(),  # type: ignore[arg-type]
+                                   args.pretrain_encoder, progress=not args.no_progress)
+            print(json.dumps({"encoder": str(enc.path), "wall_s": round(enc.wall_s, 1),
+                              "heldout_auc": [round(a, 3) for a in enc.heldout_auc]}))
+            return 0
         if args.imitate:
             from milo.learn.imitate import imitate
 
@@ -174,6 +184,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--curve-every", type=int, default=4, help="evaluate every this many checkpoints")
     p.add_argument("--imitate", action="store_true",
                    help="train by DAgger from the privileged expert instead of PPO (milo.learn.imitate)")
+    p.add_argument("--pretrain-encoder", type=Path, default=None, metavar="OUT",
+                   help="no training: pretrain the CNN to foretell contacts ahead and write OUT for --init-encoder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_flags(p)
     _add_imitation_flags(p)

@@ -165,6 +165,10 @@ class TrainConfig:
     """torch intra-op threads (this machine has 2 cores; 1 thread measured 1.9x slower on an idle
     machine). ``milo train`` sets ``OMP_WAIT_POLICY=PASSIVE``: with the cores shared, spinning
     OpenMP threads made an update step 4.8x slower (1071 vs 221 ms per 256-sample mini-batch)."""
+    init_encoder: str = ""
+    """Encoder file (``milo train --pretrain-encoder``, ``milo.learn.pretrain``) whose CNN weights
+    start both the actor's and the critic's CNN of a fresh run; its pretraining wall time counts
+    toward this run's. Empty: random CNN weights. Not together with ``init_from``."""
     init_from: str = ""
     """Checkpoint of an earlier run whose networks and optimizer state start this run, under this
     run's (possibly changed) config, e.g. a discount change after a plateau. Its iterations, env
@@ -194,6 +198,8 @@ class TrainConfig:
                      "num_threads", "checkpoint_interval_iters", "figure_interval_iters"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.init_encoder and self.init_from:
+            raise ValueError("init_encoder and init_from both set: init_from already brings its networks")
         if (self.num_envs * self.num_steps_per_env) % self.num_mini_batches:
             raise ValueError(f"num_envs * num_steps_per_env ({self.num_envs * self.num_steps_per_env}) must be "
                              f"divisible by num_mini_batches ({self.num_mini_batches})")
@@ -341,6 +347,45 @@ class ExpertConfig:
         """(C, 3) float32 candidate actions."""
         grid = itertools.product(self.forward_actions, self.lateral_actions, self.yaw_actions)
         return np.array(list(grid), dtype=np.float32)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EncoderPretrainConfig:
+    """Supervised pretraining of the policy's CNN (``milo.learn.pretrain``): from the BEV stack,
+    foretell whether robot or handler would touch something at look-ahead poses.
+
+    Measured (``policies/README.md``): the paper's CNN at 40 px learns these flags to a held-out
+    AUC of 0.98-0.99 in ~4 min, where PPO's own CNN is shaped only by the policy gradient.
+    """
+
+    num_envs: int = 192
+    """Envs whose worlds feed the training frames (distinct worlds matter more than steps: 48
+    envs x 300 steps reached a held-out R^2 of 0.63 on the straight-ahead share, 192 x 300 0.84)."""
+    steps_per_env: int = 300
+    heldout_envs: int = 32
+    """Envs of other worlds whose frames only measure the fit (AUC per flag)."""
+    updates: int = 2000
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    horizons_s: tuple[float, ...] = (0.5, 1.0, 1.5)
+    """Look-ahead times at the default walking speed (0.45-1.35 m, inside the BEV's 2 m ahead)."""
+    lateral_offsets_m: tuple[float, ...] = (-0.4, 0.0, 0.4)
+    """Sideways shifts (body frame, + left) of the look-ahead poses: where a step aside leads."""
+    action_noise: float = 0.35
+    """Std of the random walk that drives the envs (normalised actions; no policy needed)."""
+    action_memory: float = 0.8
+    """Each step's action keeps this share of the last, so the walks sweep and do not jitter."""
+    seed: int = 17
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "steps_per_env", "heldout_envs", "updates", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"EncoderPretrainConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if not self.horizons_s or any(not t > 0 for t in self.horizons_s) or not self.lateral_offsets_m:
+            raise ValueError("EncoderPretrainConfig needs positive horizons_s and at least one lateral offset")
+
+    def to_dict(self) -> dict[str, Any]:
+        return json_ready(dataclasses.asdict(self))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -17,6 +17,7 @@ Contract (see also ``milo.spec``):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 
@@ -563,13 +564,25 @@ class BatchedGuideDogEnv:
     def ahead_contacts(self, forward_mps: np.ndarray) -> np.ndarray:
         """(N,) share of ``RewardConfig.ahead_horizons_s`` at which robot or handler would touch a
         wall, obstacle or pedestrian if the robot went straight on at ``forward_mps`` from now."""
-        horizons = np.asarray(self.cfg.rewards.ahead_horizons_s, dtype=np.float64)
-        dist = np.asarray(forward_mps, dtype=np.float64)[:, None] * horizons[None, :]
-        yaw = self.poses[:, 2:3]
-        poses = np.stack([self.poses[:, 0:1] + dist * np.cos(yaw), self.poses[:, 1:2] + dist * np.sin(yaw),
-                          np.broadcast_to(yaw, dist.shape)], axis=-1)
-        flags, _ = self.probe_contacts(poses, horizons)
-        return flags[..., list(SERIOUS_COLLISIONS)].any(axis=-1).mean(axis=1)
+        horizons = self.cfg.rewards.ahead_horizons_s
+        return self.look_ahead_contacts(forward_mps, horizons, (0.0,))[:, :, 0].mean(axis=1)
+
+    def look_ahead_contacts(self, forward_mps: np.ndarray, horizons_s: Sequence[float],
+                            lateral_offsets_m: Sequence[float]) -> np.ndarray:
+        """(N, H, L) bool: would robot or handler touch a wall, obstacle or pedestrian at the pose
+        ``forward_mps * horizon`` straight ahead and ``lateral`` to the left (body frame, same
+        heading), with the pedestrians where their routes put them by then (``probe_contacts``)."""
+        h = np.asarray(horizons_s, dtype=np.float64)
+        lat = np.asarray(lateral_offsets_m, dtype=np.float64)
+        ahead = np.asarray(forward_mps, dtype=np.float64)[:, None, None] * h[None, :, None]
+        left = np.broadcast_to(lat[None, None, :], ahead.shape[:2] + lat.shape)
+        yaw = self.poses[:, 2, None, None]
+        c, s = np.cos(yaw), np.sin(yaw)
+        poses = np.stack([self.poses[:, 0, None, None] + ahead * c - left * s,
+                          self.poses[:, 1, None, None] + ahead * s + left * c,
+                          np.broadcast_to(yaw, left.shape)], axis=-1)
+        flags, _ = self.probe_contacts(poses.reshape(self.num_envs, -1, 3), np.repeat(h, len(lat)))
+        return flags[..., list(SERIOUS_COLLISIONS)].any(axis=-1).reshape(self.num_envs, len(h), len(lat))
 
     def action_to_twist(self, actions: np.ndarray) -> np.ndarray:
         """Normalised actions (N, ..., 3) -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
