@@ -355,7 +355,9 @@ class EncoderPretrainConfig:
     foretell whether robot or handler would touch something at look-ahead poses.
 
     Measured (``policies/README.md``): the paper's CNN at 40 px learns these flags to a held-out
-    AUC of 0.98-0.99 in ~4 min, where PPO's own CNN is shaped only by the policy gradient.
+    AUC of 0.986-0.992 in 132 s, where PPO's own CNN is shaped only by the policy gradient; a
+    12-min PPO pilot started from it (pretraining included) had 65.8 % of 500 validation episodes
+    collision-free, the same set-up from random weights 58.0 %.
     """
 
     num_envs: int = 192

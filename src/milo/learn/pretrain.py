@@ -8,6 +8,8 @@ walk (no policy needed), every frame is labelled by ``BatchedGuideDogEnv.look_ah
 (the simulator's own collision kernel), and the CNN plus an MLP head fit the flags with binary
 cross-entropy. Only the CNN's weights are kept: ``TrainConfig.init_encoder`` starts a fresh run's
 actor and critic CNNs from them, and the pretraining's wall time counts toward that run.
+Measured: +8 points of validation episodes collision-free after 12 min of wall time (65.8 % vs
+58.0 %), and v4's 88-min quality after 9 min (``policies/README.md``).
 """
 
 from __future__ import annotations
