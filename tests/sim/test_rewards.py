@@ -9,6 +9,7 @@ import pytest
 
 from milo.geometry import GO2
 from milo.sim import COLLISION_TERMS, PAPER_TERMS, SERIOUS_COLLISIONS, TERMS, RewardConfig, make_vec_env
+from milo.sim.env import BatchedGuideDogEnv
 from milo.world.model import Obstacle, PedestrianTrack
 
 PAPER = {"coll_off": -0.1, "coll_wall": -4.0, "coll_obst": -2.0, "coll_ped": -3.0}
@@ -130,7 +131,7 @@ def test_velocity_lateral_yaw_and_jerk_terms(exact_config, straight_world):
     assert info["reward_terms"]["jerk"][0] == pytest.approx(-0.1 * (1.0 + 1.0))
 
 
-def _ahead_env(coeff: float, seed: int = 3) -> object:
+def _ahead_env(coeff: float, seed: int = 3) -> BatchedGuideDogEnv:
     coeffs = {**RewardConfig().coeffs, "ahead_contact": coeff}
     # blind pedestrians walk their routes, so the look-ahead knows where they will be
     env = make_vec_env(16, seed=seed, obs_size_px=40, pedestrian_avoidance=None, autoreset=False,

@@ -26,6 +26,7 @@ import torch
 from tqdm import tqdm
 
 from milo.learn.config import EncoderPretrainConfig, TrainConfig
+from milo.learn.train import actor_model
 
 ENCODER_PREFIX = "cnns."
 """State-dict prefix of the image encoders in rsl-rl's ``CNNModel``; only these weights are kept."""
@@ -47,17 +48,10 @@ class EncoderResult:
     wall_s: float
 
 
-def _model(config: TrainConfig, outputs: int) -> Any:
-    from rsl_rl.models import CNNModel
-    from tensordict import TensorDict
-
-    cfg = config.rsl_rl_cfg()
-    actor = cfg["actor"]
-    actor.pop("class_name")
-    actor.pop("distribution_cfg")
-    s = config.obs_size_px
-    return CNNModel(TensorDict({"bev": torch.zeros(1, 9, s, s)}, batch_size=[1]), cfg["obs_groups"], "actor",
-                    outputs, **actor)
+def encoder_inputs(config: TrainConfig) -> dict[str, Any]:
+    """The ``ENCODER_FIELDS`` of a config: what an encoder file records and a run must match."""
+    values = config.to_dict()
+    return {k: values[k] for k in ENCODER_FIELDS}
 
 
 def collect(config: TrainConfig, cfg: EncoderPretrainConfig, num_envs: int, seed: int,
@@ -103,7 +97,7 @@ def pretrain_encoder(config: TrainConfig, cfg: EncoderPretrainConfig, out: str |
     torch.set_num_threads(config.num_threads)
     frames, flags = collect(config, cfg, cfg.num_envs, cfg.seed, progress)
     held_frames, held_flags = collect(config, cfg, cfg.heldout_envs, cfg.seed + 1, progress)
-    model = _model(config, flags.shape[1])
+    model = actor_model(config, flags.shape[1], distribution=False)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     rng = np.random.default_rng(cfg.seed)
 
@@ -123,7 +117,7 @@ def pretrain_encoder(config: TrainConfig, cfg: EncoderPretrainConfig, out: str |
     heldout = [auc(scores[:, k], held_flags[:, k]) for k in range(flags.shape[1])]
     wall_s = time.perf_counter() - started
     data = {"encoder_state_dict": {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIX)},
-            "train_config": {k: config.to_dict()[k] for k in ENCODER_FIELDS}, "pretrain_config": cfg.to_dict(),
+            "train_config": encoder_inputs(config), "pretrain_config": cfg.to_dict(),
             "heldout_auc": heldout, "frames": len(frames), "wall_s": wall_s}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,7 +137,7 @@ def load_encoder(runner: Any, path: str | Path, config: TrainConfig) -> float:
         weights, made_for = data["encoder_state_dict"], data["train_config"]
     except Exception as e:  # zip, pickle and EOF errors for truncated or foreign files, missing keys
         raise EncoderError(f"{path}: not a readable encoder file ({type(e).__name__}: {e})") from e
-    wanted = {k: config.to_dict()[k] for k in ENCODER_FIELDS}
+    wanted = encoder_inputs(config)
     if made_for != wanted:
         raise EncoderError(f"{path}: pretrained for {json.dumps(made_for)}, this run needs {json.dumps(wanted)}")
     for model in (runner.alg.actor, runner.alg.critic):

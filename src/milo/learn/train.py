@@ -174,21 +174,29 @@ def policy_metadata(config: TrainConfig, extra: dict[str, Any]) -> PolicyMetadat
                                                          "train_obs_size_px": config.obs_size_px, **extra}})
 
 
-def policy_from_checkpoint(path: str | Path) -> tuple[BevPolicy, TrainConfig, dict[str, Any]]:
-    """Rebuild the deployable network from a checkpoint without an env: (policy, config, infos)."""
+def actor_model(config: TrainConfig, outputs: int, *, distribution: bool = True) -> Any:
+    """The actor network the config trains (rsl-rl ``CNNModel``), built without an env; without
+    ``distribution`` a plain network of ``outputs`` values (a supervised head on the same CNN)."""
     from rsl_rl.models import CNNModel
     from tensordict import TensorDict
 
+    cfg = config.rsl_rl_cfg()
+    actor_cfg = cfg["actor"]
+    actor_cfg.pop("class_name")
+    if not distribution:
+        actor_cfg.pop("distribution_cfg")
+    s = config.obs_size_px
+    obs = TensorDict({"bev": torch.zeros(1, 9, s, s)}, batch_size=[1])
+    return CNNModel(obs, cfg["obs_groups"], "actor", outputs, **actor_cfg)
+
+
+def policy_from_checkpoint(path: str | Path) -> tuple[BevPolicy, TrainConfig, dict[str, Any]]:
+    """Rebuild the deployable network from a checkpoint without an env: (policy, config, infos)."""
     from milo.sim.env import ACTION_DIM
 
     data = read_checkpoint(path)
     config = TrainConfig.from_dict(data["infos"]["train_config"])
-    cfg = config.rsl_rl_cfg()
-    actor_cfg = cfg["actor"]
-    actor_cfg.pop("class_name")
-    s = config.obs_size_px
-    obs = TensorDict({"bev": torch.zeros(1, 9, s, s)}, batch_size=[1])
-    actor = CNNModel(obs, cfg["obs_groups"], "actor", ACTION_DIM, **actor_cfg)
+    actor = actor_model(config, ACTION_DIM)
     try:
         actor.load_state_dict(data["actor_state_dict"])
     except RuntimeError as e:
