@@ -96,6 +96,25 @@ def handle_to_handler_body(
     return np.stack([mx + reach * np.cos(azimuth_rad), my + reach * np.sin(azimuth_rad)], axis=-1)
 
 
+def action_to_twist(actions: np.ndarray, speed_mps: np.ndarray | float,
+                    limits: VelocityLimits = LIMITS) -> np.ndarray:
+    """Normalised policy actions (N, ..., 3) -> body twists (vx m/s, vy m/s, wz rad/s).
+
+    The policy's scaling (paper): forward = target speed + action x scale, lateral and yaw =
+    action x their limits; the whole twist is then scaled by ``speed_mps`` (N,) over the target
+    speed, so the D-pad's speed request slows every motion alike.
+    """
+    actions = np.asarray(actions, dtype=np.float64)
+    speed = np.asarray(speed_mps, dtype=np.float64)
+    scale = (speed / limits.target_forward_mps).reshape(speed.shape + (1,) * (actions.ndim - speed.ndim))
+    twist = np.stack([
+        limits.target_forward_mps + actions[..., 0] * limits.forward_action_scale_mps,
+        actions[..., 1] * limits.max_lateral_mps,
+        actions[..., 2] * limits.max_yaw_radps,
+    ], axis=-1)
+    return twist * scale
+
+
 def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt_s: float) -> np.ndarray:
     """Advance poses (..., 3) by body-frame twists (..., 3) = (vx, vy, wz) held for ``dt_s``.
 

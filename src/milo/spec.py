@@ -118,9 +118,9 @@ def colorize(labels: np.ndarray) -> np.ndarray:
 
 
 def decode(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) RGB image -> (H, W) labels; raises on a colour outside the palette."""
+    """(..., H, W, 3) RGB image(s) -> (..., H, W) labels; raises on a colour outside the palette."""
     rgb = np.asarray(rgb)
-    if rgb.ndim != 3 or rgb.shape[-1] != 3:
+    if rgb.ndim < 3 or rgb.shape[-1] != 3:
         raise ValueError(f"expected an (H, W, 3) image, got shape {rgb.shape}")
     key = (rgb[..., 0].astype(np.int32) << 16) | (rgb[..., 1].astype(np.int32) << 8) | rgb[..., 2]
     pal = (PALETTE[:, 0].astype(np.int32) << 16) | (PALETTE[:, 1].astype(np.int32) << 8) | PALETTE[:, 2]
@@ -128,8 +128,9 @@ def decode(rgb: np.ndarray) -> np.ndarray:
     for label, k in enumerate(pal):
         out[key == k] = label
     if (out < 0).any():
-        r, c = np.argwhere(out < 0)[0]
-        raise ValueError(f"pixel ({r}, {c}) has colour {tuple(rgb[r, c])}, which is not in the BEV palette")
+        where = tuple(int(i) for i in np.argwhere(out < 0)[0])
+        colour = tuple(int(v) for v in rgb[where])
+        raise ValueError(f"pixel {where} has colour {colour}, which is not in the BEV palette")
     return out.astype(np.uint8)
 
 

@@ -67,3 +67,10 @@ def test_cli_eval_only_expert_runs_the_privileged_planner(capsys: pytest.Capture
     out = json.loads(capsys.readouterr().out)
     assert out["policy"] == "expert" and out["give_way"]["episodes"] == 2
     assert out["give_way"]["mean_forward_mps"] < 0.9  # it slows down where the default walk would not
+
+
+def test_cli_eval_only_mpc_runs_the_bev_planner(capsys: pytest.CaptureFixture) -> None:
+    assert main(["train", "--eval-only", "mpc", "--eval-episodes", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["policy"] == "mpc" and out["blind_pedestrians"]["episodes"] == 2
+    assert out["give_way"]["mean_forward_mps"] < 0.9

@@ -1,4 +1,4 @@
-"""DAgger from the privileged expert: a real run that the PPO trainer and the exporter accept."""
+"""DAgger from the BEV planner or the privileged expert: a real run that the PPO trainer and the exporter accept."""
 
 from __future__ import annotations
 
@@ -38,30 +38,31 @@ def test_run_writes_one_checkpoint_per_round_and_metrics(imitation_run: Path) ->
     assert infos["imitation_round"] == 2 and infos["wall_s"] > 0
 
 
-def test_student_learns_the_experts_actions(imitation_run: Path, tmp_path: Path) -> None:
-    from milo.learn.expert import PrivilegedExpert
+def test_student_learns_the_teachers_actions(imitation_run: Path, tmp_path: Path) -> None:
     from milo.learn.train import _make_runner, policy_from_checkpoint
+    from milo.nav.mpc import SimBevMPC
 
     rows = [json.loads(line) for line in (imitation_run / "imitation.jsonl").read_text().splitlines()]
     assert all(np.isfinite(r["actor_mse"]) and np.isfinite(r["critic_mse"]) for r in rows)
     config = tiny(num_envs=3)
     one = ImitationConfig(rounds=1, steps_per_round=20, updates_per_round=200, batch_size=32)
     imitate(config, one, tmp_path / "one", progress=False)
-    # round 0 is driven by the expert alone: replay it to get the student's training data back
+    # round 0 is driven by the teacher (the default, the BEV planner) alone: replay it to get the
+    # student's training data back
     env = _make_runner(config, None, env_seed=config.seed).env.env
     obs, _ = env.reset()
-    expert = PrivilegedExpert(env)
+    teacher = SimBevMPC(env, one.mpc)
     frames, labels = [], []
     for _ in range(one.steps_per_round):
         frames.append(obs.copy())
-        labels.append(expert.act())
+        labels.append(teacher.act(obs))
         obs, *_ = env.step(labels[-1])
     x = torch.from_numpy(np.concatenate(frames)).float() / 255.0
     y = np.concatenate(labels)
     student, _, _ = policy_from_checkpoint(tmp_path / "one" / "model_0.pt")
     with torch.no_grad():
         error = float(((student.forward_coarse(x).numpy() - y) ** 2).mean())
-    assert (y ** 2).mean() > 0.01  # the expert did more than walk straight
+    assert (y ** 2).mean() > 0.01  # the teacher did more than walk straight
     assert error < 0.3 * float((y ** 2).mean())  # far better than a network that outputs 0
 
 
@@ -75,6 +76,36 @@ def test_checkpoint_exports_and_ppo_fine_tunes_it(imitation_run: Path, tmp_path:
     assert result.checkpoint.name == "model_3.pt"
 
 
+def test_privileged_teacher_labels_from_the_simulator_state(tmp_path: Path) -> None:
+    from milo.learn.expert import PrivilegedExpert
+    from milo.learn.train import _make_runner
+
+    config = tiny(num_envs=2)
+    imitate(config, ImitationConfig(teacher="privileged", rounds=1, steps_per_round=4, updates_per_round=2,
+                                    batch_size=4), tmp_path / "priv", progress=False)
+    assert json.loads((tmp_path / "priv" / "imitation.json").read_text())["teacher"] == "privileged"
+    env = _make_runner(config, None, env_seed=config.seed).env.env
+    env.reset()
+    np.testing.assert_array_equal(PrivilegedExpert(env).act(), PrivilegedExpert(env).act(None))
+
+
+def test_time_budget_and_pretrained_encoder_count_in_the_runs_wall_time(tmp_path: Path) -> None:
+    from milo.learn.config import EncoderPretrainConfig
+    from milo.learn.pretrain import pretrain_encoder
+
+    enc = pretrain_encoder(tiny(), EncoderPretrainConfig(num_envs=2, steps_per_env=4, heldout_envs=2, updates=2,
+                                                          batch_size=4), tmp_path / "enc.pt", progress=False)
+    result = imitate(tiny(num_envs=2, init_encoder=str(enc.path), time_budget_s=1e-3), TINY_IMITATION,
+                     tmp_path / "run", progress=False)
+    assert result.iterations == 1 and sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_0.pt"]
+    row = json.loads((tmp_path / "run" / "imitation.jsonl").read_text())
+    assert row["wall_s"] >= enc.wall_s and result.wall_s == row["wall_s"]
+    assert read_checkpoint(result.checkpoint)["infos"]["wall_s"] >= enc.wall_s
+    with pytest.raises(CheckpointError, match="encoder file not found"):
+        imitate(tiny(num_envs=2, init_encoder=str(tmp_path / "none.pt")), TINY_IMITATION, tmp_path / "r2",
+                progress=False)
+
+
 def test_refusals(imitation_run: Path) -> None:
     with pytest.raises(CheckpointError, match="already holds checkpoints"):
         imitate(tiny(num_envs=3), TINY_IMITATION, imitation_run, progress=False)
@@ -82,6 +113,8 @@ def test_refusals(imitation_run: Path) -> None:
         ImitationConfig(rounds=0)
     with pytest.raises(ValueError, match="expert_share_decay"):
         ImitationConfig(expert_share_decay=1.5)
+    with pytest.raises(ValueError, match="teacher must be one of"):
+        ImitationConfig(teacher="oracle")
 
 
 def test_cli_imitate_refuses_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -97,3 +130,17 @@ def test_discounted_returns_cut_at_episode_ends() -> None:
     dones = np.array([[0.0], [1.0], [0.0]], dtype=np.float32)
     out = discounted_returns(rewards, dones, np.array([10.0]), gamma=0.5)
     np.testing.assert_allclose(out[:, 0], [1.5, 1.0, 6.0])
+
+
+def test_quality_curve_of_an_imitation_run(imitation_run: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from milo.cli import main
+
+    png = tmp_path / "curve.png"
+    assert main(["train", "--run-dir", str(imitation_run), "--quality-curve", str(png),
+                 "--curve-episodes", "2", "--curve-every", "1"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["it"] for r in rows] == [0, 1, 2]
+    steps = TINY_IMITATION.steps_per_round * 3  # rounds x steps per round x 3 envs
+    assert [r["env_steps"] for r in rows] == [steps, 2 * steps, 3 * steps]
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"

@@ -6,8 +6,9 @@ config is the base and only the flags given are compared against it, so
 and any other changed flag is refused. ``--init-from CHECKPOINT`` starts a new run from another
 run's networks under a changed config (its time and steps count toward the new run's).
 ``--eval-only POLICY.pt`` evaluates a policy file on held-out episodes, with pedestrians giving
-way and walking blind. ``--imitate`` trains the same network by DAgger from the privileged
-expert instead of PPO (``milo.learn.imitate``; its ``--imitation-*`` flags), into a new run
+way and walking blind (``expert`` and ``mpc`` instead of a file: the two planners).
+``--imitate`` trains the same network by DAgger from a planner instead of PPO
+(``milo.learn.imitate``; its ``--imitation-*`` flags), into a new run
 folder whose checkpoints ``--init-from`` can fine-tune with PPO. ``--pretrain-encoder OUT.pt``
 pretrains the CNN to foretell contacts ahead (``milo.learn.pretrain``, ``EncoderPretrainConfig``
 defaults) for ``--init-encoder OUT.pt``. Heavy imports stay inside the functions.
@@ -52,7 +53,7 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
     hints = typing.get_type_hints(ImitationConfig)
     group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
     for f in dataclasses.fields(ImitationConfig):
-        if hints[f.name] in (int, float):
+        if hints[f.name] in (int, float, str):
             group.add_argument("--imitation-" + f.name.replace("_", "-"), dest="imitation_" + f.name,
                                type=hints[f.name], default=argparse.SUPPRESS, help=f"default {f.default}")
 
@@ -142,6 +143,10 @@ def _eval_only(args: argparse.Namespace) -> int:
         from milo.learn.expert import PrivilegedExpert
 
         policy = PrivilegedExpert()
+    elif str(args.eval_only) == "mpc":
+        from milo.nav.mpc import SimBevMPC
+
+        policy = SimBevMPC()
     else:
         policy = load_policy(args.eval_only)
     n = args.eval_episodes or 500
@@ -156,7 +161,8 @@ def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
     from milo.learn.curve import plot_quality_curve, quality_curve
 
     rows = quality_curve(run_dir, num_episodes=args.curve_episodes, every=args.curve_every)
-    history = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    log = run_dir / "metrics.jsonl" if (run_dir / "metrics.jsonl").is_file() else run_dir / "imitation.jsonl"
+    history = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
     plot_quality_curve(rows, history, args.quality_curve, title=run_dir.name)
     print(json.dumps([{k: r[k] for k in ("it", "wall_s", "env_steps", "success_rate", "mean_forward_mps")}
                       for r in rows], indent=1))
@@ -177,13 +183,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="after training, evaluate on this many held-out generated episodes")
     p.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
                    help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
-                        "with pedestrians giving way and walking blind; 'expert': the privileged planner")
+                        "with pedestrians giving way and walking blind; 'expert': the privileged planner, "
+                        "'mpc': the BEV planner (milo.nav.mpc)")
     p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
                    help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
     p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")
     p.add_argument("--curve-every", type=int, default=4, help="evaluate every this many checkpoints")
     p.add_argument("--imitate", action="store_true",
-                   help="train by DAgger from the privileged expert instead of PPO (milo.learn.imitate)")
+                   help="train by DAgger from a planner (--imitation-teacher) instead of PPO (milo.learn.imitate)")
     p.add_argument("--pretrain-encoder", type=Path, default=None, metavar="OUT",
                    help="no training: pretrain the CNN to foretell contacts ahead and write OUT for --init-encoder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -40,12 +40,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
+from milo.nav.mpc import BevMPCConfig, RolloutConfig
 from milo.spec import BEV_SIZE_PX
 
 CNN_TABLE: dict[str, Any] = {
@@ -300,8 +298,9 @@ def json_ready(value: Any) -> Any:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ExpertConfig:
-    """Candidate commands and rollout costs of ``PrivilegedExpert``.
+class ExpertConfig(RolloutConfig):
+    """Candidate commands and rollout costs of ``PrivilegedExpert`` (the rollouts are
+    ``milo.nav.mpc``'s, scored against the world state).
 
     Measured on 100 validation episodes (seed 2000003, pedestrians giving way), collision-free:
     horizon 8 held throughout 86 %, 10 held 89 %, 12 held 6 then straight 91 %, 12 held 4 then
@@ -311,42 +310,8 @@ class ExpertConfig:
     0.83 m/s (``policies/README.md``).
     """
 
-    forward_actions: tuple[float, ...] = (0.0, -0.6, -1.0)
-    """Normalised forward actions tried (0 = the default walking speed, -1 = slowest)."""
-    lateral_actions: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
-    yaw_actions: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
-    horizon_steps: int = 12
-    """Rollout length in policy steps (12 = 3 s, ~2.7 m at the default speed)."""
-    hold_steps: int = 4
-    """Steps a candidate's lateral and yaw command is held; after that the rollout goes straight
-    at the candidate's forward speed (a turn held for 3 s would curl far off any path)."""
-    discount: float = 0.9
-    """Per-step weight of later contacts: a contact soon costs more than one late."""
-    contact_cost: float = 100.0
-    """Cost of a predicted wall, obstacle or pedestrian contact of robot or handler, per step."""
-    robot_offroad_cost: float = 3.0
-    handler_offroad_cost: float = 1.5
     inner_danger_cost: float = 2.0
     """Times the occupancy of the paper's inner safety circle (0.6 m around the pair's middle)."""
-    slow_cost: float = 1.5
-    """Times |forward action|: walking slower than the default costs a little."""
-    turn_cost: float = 0.3
-    """Times the squared lateral and yaw actions."""
-    change_cost: float = 0.3
-    """Times the squared change from the previous action (smoothness)."""
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.hold_steps <= self.horizon_steps:
-            raise ValueError(f"need 1 <= hold_steps <= horizon_steps, got {self.hold_steps} and {self.horizon_steps}")
-        for name in ("forward_actions", "lateral_actions", "yaw_actions"):
-            values = getattr(self, name)
-            if not values or any(abs(v) > 1.0 for v in values):
-                raise ValueError(f"{name} must be non-empty normalised actions in [-1, 1], got {values}")
-
-    def candidates(self) -> np.ndarray:
-        """(C, 3) float32 candidate actions."""
-        grid = itertools.product(self.forward_actions, self.lateral_actions, self.yaw_actions)
-        return np.array(list(grid), dtype=np.float32)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -390,6 +355,10 @@ class EncoderPretrainConfig:
         return json_ready(dataclasses.asdict(self))
 
 
+TEACHERS: tuple[str, ...] = ("bev_mpc", "privileged")
+"""Teachers ``milo.learn.imitate`` can distil."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class ImitationConfig:
     """DAgger schedule and student optimisation."""
@@ -398,7 +367,7 @@ class ImitationConfig:
     steps_per_round: int = 128
     """Steps of every env per round (16 envs: 2,048 labelled states)."""
     expert_share_decay: float = 0.5
-    """Probability that the expert, not the student, drives a step: ``decay ** round``."""
+    """Probability that the teacher, not the student, drives a step: ``decay ** round``."""
     updates_per_round: int = 300
     batch_size: int = 256
     learning_rate: float = 1e-3
@@ -406,7 +375,13 @@ class ImitationConfig:
     """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
     critic_weight: float = 0.1
     """Weight of the critic's return regression beside the actor's imitation loss."""
+    teacher: str = "bev_mpc"
+    """``"bev_mpc"``: ``milo.nav.mpc.BevMPC`` on the student's own BEV (its labels are a function of
+    what the student sees); ``"privileged"``: ``PrivilegedExpert`` on the simulator's state."""
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    """The privileged teacher's settings."""
+    mpc: BevMPCConfig = field(default_factory=BevMPCConfig)
+    """The BEV teacher's settings."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
@@ -414,6 +389,8 @@ class ImitationConfig:
                 raise ValueError(f"ImitationConfig.{name} must be at least 1, got {getattr(self, name)}")
         if not 0.0 <= self.expert_share_decay <= 1.0:
             raise ValueError(f"ImitationConfig.expert_share_decay must be in [0, 1], got {self.expert_share_decay}")
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"ImitationConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return json_ready(dataclasses.asdict(self))

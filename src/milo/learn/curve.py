@@ -68,8 +68,9 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
         policy, config, infos = policy_from_checkpoint(path)
         result = evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
                           viewport_m=config.viewport_m)
-        rows.append({"it": it, "wall_s": infos.get("wall_s"), "env_steps": (it + 1) * config.num_envs
-                     * config.num_steps_per_env, **result.to_dict()})
+        per_it = infos["imitation"]["steps_per_round"] if "imitation" in infos else config.num_steps_per_env
+        rows.append({"it": it, "wall_s": infos.get("wall_s"), "env_steps": (it + 1) * config.num_envs * per_it,
+                     **result.to_dict()})
     tmp = run_dir / "quality_curve.json.tmp"
     tmp.write_text(json.dumps(rows, indent=2) + "\n")
     os.replace(tmp, run_dir / "quality_curve.json")
@@ -78,7 +79,8 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
 
 def plot_quality_curve(rows: list[dict[str, Any]], history: list[dict[str, Any]], path: str | Path,
                        title: str = "") -> Path:
-    """Learning curve PNG: held-out success and speed, training return, against wall minutes."""
+    """Learning curve PNG: held-out success and speed, and the training return (PPO's
+    ``metrics.jsonl`` rows) or the imitation loss (``imitation.jsonl`` rows), against wall minutes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -99,14 +101,17 @@ def plot_quality_curve(rows: list[dict[str, Any]], history: list[dict[str, Any]]
     a0.set_xlabel("training wall time [min]")
     a0.legend(fontsize=7)
     a0.set_title("time to quality (held-out generated episodes)")
-    xs = [h["wall_s"] / 60.0 for h in history if h.get("episode/return") is not None]
-    ys = [h["episode/return"] for h in history if h.get("episode/return") is not None]
+    imitation = any("actor_mse" in h for h in history)
+    key = "actor_mse" if imitation else "episode/return"
+    xs = [h["wall_s"] / 60.0 for h in history if h.get(key) is not None]
+    ys = [h[key] for h in history if h.get(key) is not None]
     if ys:
         k = max(1, len(ys) // 50)
         smooth = np.convolve(ys, np.ones(k) / k, mode="valid")
         a1.plot(xs[: len(smooth)], smooth)
     a1.set_xlabel("training wall time [min]")
-    a1.set_title("training episode return (stochastic policy, smoothed)")
+    a1.set_title("imitation loss (actor MSE to the teacher's actions)" if imitation
+                 else "training episode return (stochastic policy, smoothed)")
     for a in (a0, a1):
         a.grid(alpha=0.3)
     if title:

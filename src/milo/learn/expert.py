@@ -10,15 +10,16 @@ the first command of the cheapest rollout. It is receding-horizon model-predicti
 perfect model, except for the pedestrians' give-way reaction, which it does not predict.
 
 It is slow (about 100 env steps per second on two cores, measured) and needs the simulator's state,
-so it cannot run on the robot; ``milo.learn.imitate`` distils it into the onboard CNN policy.
+so it cannot run on the robot. ``milo.nav.mpc.BevMPC`` scores the same rollouts on the BEV instead
+and is the default teacher of ``milo.learn.imitate``; this one is the other.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from milo.geometry import integrate_twist
 from milo.learn.config import ExpertConfig
+from milo.nav.mpc import candidate_poses
 from milo.sim.env import BatchedGuideDogEnv
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 
@@ -42,13 +43,7 @@ class PrivilegedExpert:
         env, cfg, cands = self.env, self.cfg, self.candidates
         n, c = env.num_envs, len(cands)
         twist = env.action_to_twist(np.broadcast_to(cands, (n, c, 3)))
-        straight = twist.copy()
-        straight[..., 1:] = 0.0
-        pose = np.repeat(env.poses[:, None], c, axis=1)
-        poses = np.empty((n, cfg.horizon_steps, c, 3))
-        for h in range(cfg.horizon_steps):
-            pose = integrate_twist(pose, twist if h < cfg.hold_steps else straight, env.cfg.dt_s)
-            poses[:, h] = pose
+        poses = candidate_poses(env.poses, twist, cfg, env.cfg.dt_s)
         ahead_s = np.repeat(np.arange(1, cfg.horizon_steps + 1) * env.cfg.dt_s, c)
         flags, occupancy = env.probe_contacts(poses.reshape(n, cfg.horizon_steps * c, 3), ahead_s)
         flags = flags.reshape(n, cfg.horizon_steps, c, 8)
@@ -58,11 +53,7 @@ class PrivilegedExpert:
                      + cfg.robot_offroad_cost * flags[..., COLLISION_TERMS.index("coll_off_robot")]
                      + cfg.handler_offroad_cost * flags[..., COLLISION_TERMS.index("coll_off_handler")]
                      + cfg.inner_danger_cost * occupancy[..., 0])
-        weights = cfg.discount ** np.arange(cfg.horizon_steps)
-        cost = np.einsum("h,nhc->nc", weights, step_cost)
-        cost += cfg.slow_cost * np.abs(cands[:, 0]) + cfg.turn_cost * (cands[:, 1] ** 2 + cands[:, 2] ** 2)
-        cost += cfg.change_cost * ((cands[None] - env.prev_actions[:, None]) ** 2).sum(axis=-1)
-        return cost
+        return np.einsum("h,nhc->nc", cfg.weights(), step_cost) + cfg.command_costs(cands, env.prev_actions)
 
     def act(self, obs: np.ndarray | None = None) -> np.ndarray:
         """The cheapest candidate per env (``obs`` is ignored: the expert reads the env's state)."""

@@ -1,26 +1,34 @@
-"""DAgger: distil the privileged expert (``milo.learn.expert``) into the onboard CNN policy.
+"""DAgger: distil a planner into the onboard CNN policy.
 
-PPO alone on two CPU cores plateaued at ~70 % collision-free held-out episodes within 90 min;
-the privileged expert passes 93.2 % of them. Imitation turns the expert into the same network
-PPO trains (rsl-rl's ``CNNModel`` built from the ``TrainConfig``), so the result is an ordinary
-training checkpoint: ``milo train --export-only`` exports it and ``milo train --init-from``
-fine-tunes it with PPO. Measured on this machine it learned more slowly than PPO (the defaults:
-53 % of 200 validation episodes after 33 min, PPO from scratch ~65 %; PPO fine-tuning from there
-stayed below PPO from scratch; ``policies/README.md``), so it is an option, not the default.
+PPO alone on two CPU cores plateaued at ~70 % collision-free held-out episodes within 90 min.
+Two teachers (``ImitationConfig.teacher``):
 
-Each round the envs run for ``steps_per_round`` steps, each step driven by the expert with
-probability ``expert_share_decay ** round`` (round 0: the expert alone) and by the student's mean
-action otherwise; the expert labels every visited state, the labels are added to one growing
+- ``"bev_mpc"`` (default): ``milo.nav.mpc.BevMPC``, model-predictive control on the student's
+  own BEV (~91 % of validation episodes collision-free at 40 px). Its labels are a function of
+  what the student sees, and its soft-min actions a smooth one, so they can be learned.
+- ``"privileged"``: ``milo.learn.expert.PrivilegedExpert`` on the simulator's state (93 %), whose
+  choices depend on what the BEV does not show; distilled, it learned more slowly than PPO
+  (53 % of 200 validation episodes after 33 min; ``policies/README.md``).
+
+Imitation turns the teacher into the same network PPO trains (rsl-rl's ``CNNModel`` built from
+the ``TrainConfig``, optionally started from a pretrained encoder, ``init_encoder``), so the
+result is an ordinary training checkpoint: ``milo train --export-only`` exports it and
+``milo train --init-from`` fine-tunes it with PPO. ``TrainConfig.time_budget_s`` ends the rounds
+early; the encoder's pretraining time counts in the run's wall time.
+
+Each round the envs run for ``steps_per_round`` steps, each step driven by the teacher with
+probability ``expert_share_decay ** round`` (round 0: the teacher alone) and by the student's mean
+action otherwise; the teacher labels every visited state, the labels are added to one growing
 data set (DAgger's aggregation, Ross et al. 2011), and the student takes ``updates_per_round``
 Adam steps of mean-squared error on it. The critic is fitted alongside on the discounted training
 returns of the same rollouts, so PPO starts from a critic that knows the task. rsl-rl's own
 ``Distillation`` needs its teacher to be a network over an observation group and keeps no data
-set between iterations; this teacher is a planner over simulator state.
+set between iterations; these teachers are planners.
 
 Episodes end at serious contacts, as in training, so the data cover fresh starts. The live
 quality figure, logged every round, is ``student_collision_free``: the share of the episodes that
 ended in the round, among those the student drove at least one step of, without such a contact
-(stochastic in early rounds, where the expert drives most steps; short failed episodes end more
+(stochastic in early rounds, where the teacher drives most steps; short failed episodes end more
 often, so it reads lower than a per-episode evaluation).
 """
 
@@ -38,11 +46,12 @@ from milo.learn.config import ImitationConfig, TrainConfig
 from milo.learn.expert import PrivilegedExpert
 from milo.learn.rsl_env import bev_observations
 from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint
+from milo.nav.mpc import SimBevMPC
 from milo.sim.rewards import SERIOUS_COLLISIONS
 
 
 class _Dataset:
-    """Aggregated (observation, expert action, return) triples in a ring of ``cap`` frames: past
+    """Aggregated (observation, teacher action, return) triples in a ring of ``cap`` frames: past
     it the oldest frames are overwritten."""
 
     def __init__(self, cap: int) -> None:
@@ -94,9 +103,19 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
     runner = _make_runner(config, None, env_seed=config.seed)
+    wall_before = 0.0
+    if config.init_encoder:
+        from milo.learn.pretrain import EncoderError, load_encoder
+
+        try:
+            wall_before = load_encoder(runner, config.init_encoder, config)
+        except EncoderError as e:
+            raise CheckpointError(str(e)) from e
+    runner.wall_s_before = wall_before
     actor, critic = runner.alg.actor, runner.alg.critic
     env = runner.env.env
-    expert = PrivilegedExpert(env, imitation.expert)
+    teacher = (SimBevMPC(env, imitation.mpc) if imitation.teacher == "bev_mpc"
+               else PrivilegedExpert(env, imitation.expert))
     params = list(dict.fromkeys([*actor.parameters(), *critic.parameters()]))
     optimizer = torch.optim.Adam(params, lr=imitation.learning_rate)
     rng = np.random.default_rng(config.seed)
@@ -120,7 +139,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         ended = free = 0
         for t in range(steps):
             frames[t] = obs
-            labels[t] = expert.act()
+            labels[t] = teacher.act(obs)
             with torch.no_grad():
                 student = actor(bev_observations(obs)).clamp(-1.0, 1.0).numpy()
             use_expert = rng.random(n) < share
@@ -142,7 +161,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1))
         t1 = time.perf_counter()
         losses = _fit(actor, critic, optimizer, data, imitation, rng)
-        row = {"round": rnd, "wall_s": time.perf_counter() - started, "expert_share": share,
+        row = {"round": rnd, "wall_s": wall_before + time.perf_counter() - started, "expert_share": share,
                "frames": data.size, "collect_s": collect_s,
                "fit_s": time.perf_counter() - t1, "student_episodes": ended,
                "student_collision_free": free / ended if ended else None, **losses}
@@ -152,11 +171,13 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         runner.save(str(run_dir / f"model_{rnd}.pt"), {"imitation": imitation.to_dict(), "imitation_round": rnd})
         bar.update(1)
         bar.set_postfix(free="-" if not ended else f"{free / ended:.2f}", bc=f"{losses['actor_mse']:.3f}")
+        if config.time_budget_s and row["wall_s"] >= config.time_budget_s:
+            break
     bar.close()
     last = latest_checkpoint(run_dir)
     assert last is not None
-    return TrainResult(run_dir=run_dir, checkpoint=last, iterations=imitation.rounds,
-                       env_steps=imitation.rounds * steps * n, wall_s=time.perf_counter() - started,
+    return TrainResult(run_dir=run_dir, checkpoint=last, iterations=rnd + 1,
+                       env_steps=(rnd + 1) * steps * n, wall_s=row["wall_s"],
                        final_metrics=row)
 
 

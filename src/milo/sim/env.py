@@ -29,6 +29,7 @@ from milo.geometry import (
     LIMITS,
     RobotGeometry,
     VelocityLimits,
+    action_to_twist,
     body_to_world,
     handle_to_handler_body,
     integrate_twist,
@@ -586,15 +587,7 @@ class BatchedGuideDogEnv:
 
     def action_to_twist(self, actions: np.ndarray) -> np.ndarray:
         """Normalised actions (N, ..., 3) -> body twists (vx m/s, vy m/s, wz rad/s) at each env's speed."""
-        lim = self.cfg.limits
-        actions = np.asarray(actions)
-        scale = (self.speed_mps / lim.target_forward_mps).reshape((self.num_envs,) + (1,) * (actions.ndim - 1))
-        twist = np.stack([
-            lim.target_forward_mps + actions[..., 0] * lim.forward_action_scale_mps,
-            actions[..., 1] * lim.max_lateral_mps,
-            actions[..., 2] * lim.max_yaw_radps,
-        ], axis=-1)
-        return twist * scale
+        return action_to_twist(actions, self.speed_mps, self.cfg.limits)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance every env by one policy period; see the module docstring."""
