@@ -19,6 +19,15 @@ def test_demo_writes_a_gif_and_reports_every_reward_term(tmp_path):
         assert abs(ep["return"] - sum(ep["reward_terms"].values())) < 1e-6
 
 
+def test_episodes_of_a_batch_end_on_their_own(tmp_path):
+    # the shipped policy ends one generated episode of this batch (goal reached or left the map)
+    # before the others: the demo must go on with the rest
+    report = run_demo("demo_crossing", generated=3, steps=100, seed=0, out=tmp_path, policy=None, quiet=True)
+    lengths = [ep["steps"] for ep in report["episodes"][1:]]
+    assert len(set(lengths)) > 1 and max(lengths) == 100
+    assert len(imageio.mimread(tmp_path / "demo.gif")) == 100
+
+
 def test_cli_demo_and_bad_scenario(tmp_path, capsys):
     assert main(["demo", "--steps", "2", "--generated", "0", "--out", str(tmp_path)]) == 0
     assert "summed reward terms" in capsys.readouterr().out

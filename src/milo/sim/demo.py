@@ -61,9 +61,10 @@ def run_demo(scenario: str, generated: int, steps: int, seed: int, out: Path, po
 
     name, act = _controller(policy, quiet)
     world = load_scenario(scenario)
-    envs = [("scenario " + world.name, make_vec_env(1, seed=seed, scenario=world, autoreset=False))]
+    # autoreset, so that every episode of a batch ends on its own; an ended one is frozen here
+    envs = [("scenario " + world.name, make_vec_env(1, seed=seed, scenario=world))]
     if generated:
-        envs.append(("generated", make_vec_env(generated, seed=seed, autoreset=False)))
+        envs.append(("generated", make_vec_env(generated, seed=seed)))
     labels = []
     obs, done, totals = [], [], []
     for title, env in envs:
@@ -74,6 +75,7 @@ def run_demo(scenario: str, generated: int, steps: int, seed: int, out: Path, po
         labels += [title] if env.num_envs == 1 else [f"{title} #{i}" for i in range(env.num_envs)]
     frames = []
     collisions = [np.zeros((env.num_envs, len(COLLISION_TERMS)), int) for _, env in envs]
+    lengths = [np.zeros(env.num_envs, int) for _, env in envs]
     for _ in tqdm(range(steps), desc=f"milo demo ({name})", disable=quiet, unit="step"):
         panels = []
         for k, (_, env) in enumerate(envs):
@@ -89,8 +91,11 @@ def run_demo(scenario: str, generated: int, steps: int, seed: int, out: Path, po
             for term_name, v in info["reward_terms"].items():
                 totals[k].setdefault(term_name, np.zeros(env.num_envs))[live] += v[live]
             collisions[k][live] += info["collisions"][live]
-            obs[k] = np.where(live[:, None, None, None], o, obs[k])
-            done[k] |= term | trunc
+            lengths[k][live] += 1
+            ended = term | trunc
+            # an episode that ended keeps its last frame (the env has already started its next one)
+            obs[k] = np.where((live & ~ended)[:, None, None, None], o, obs[k])
+            done[k] |= ended
         frames.append(np.concatenate(panels, axis=1))
         if all(d.all() for d in done):
             break
@@ -106,6 +111,7 @@ def run_demo(scenario: str, generated: int, steps: int, seed: int, out: Path, po
                 "return": float(sum(v[e] for v in totals[k].values())),
                 "reward_terms": {n: float(v[e]) for n, v in totals[k].items()},
                 "collision_steps": {n: int(collisions[k][e, j]) for j, n in enumerate(COLLISION_TERMS)},
+                "steps": int(lengths[k][e]),
             })
             i += 1
     return report
