@@ -9,8 +9,8 @@ a contact, off-road ground under its centre costs a little, and so does coming c
 is the soft-min average of the commands (weights ``exp(-cost / temperature)``), which walks more
 carefully than the single cheapest command and is a smooth function of the image.
 
-Why it exists: measured on 200 validation episodes at the training resolution (40 px), it keeps
-~90 % of them free of wall, obstacle and pedestrian contacts where PPO's CNN plateaus at ~70 %
+Why it exists: it keeps 91.8 % of the 500 held-out episodes free of wall, obstacle and pedestrian
+contacts (at 200 px; 90.0 % at the training resolution, 40 px) where PPO's CNN plateaued at ~70 %
 (``policies/README.md``), so the information is in the BEV; it is the teacher that
 ``milo.learn.imitate`` distils into the onboard CNN. It needs no network and runs onboard from
 the same inputs as the policy (BEV, handle encoders, D-pad speed, previous command).
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -123,14 +123,6 @@ class BevMPCConfig(RolloutConfig):
             raise ValueError(f"need temperature >= 0 and clearance_m > 0, "
                              f"got {self.temperature} and {self.clearance_m}")
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> BevMPCConfig:
-        """Build from a JSON-ready dict (lists become tuples); unknown keys are an error."""
-        names = {f.name for f in fields(cls)}
-        if set(data) - names:
-            raise ValueError(f"unknown BevMPCConfig fields {sorted(set(data) - names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
-
 
 class BevMPC:
     """Scores candidate commands on BEV stacks; ``act`` returns (N, 3) actions in [-1, 1]."""
@@ -213,6 +205,7 @@ class SimBevMPC:
         self.env = env
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        """(N, 3) actions for the env's BEV stacks ``obs``, from its speeds, handle offsets and last actions."""
         if self.env is None:
             raise RuntimeError("SimBevMPC has no env: pass one or call attach(env) first")
         env = self.env
