@@ -106,6 +106,22 @@ def test_time_budget_and_pretrained_encoder_count_in_the_runs_wall_time(tmp_path
                 progress=False)
 
 
+def test_critic_weight_zero_fits_the_actor_alone(tmp_path: Path) -> None:
+    from milo.learn.train import _make_runner
+
+    config = tiny(num_envs=2)
+    torch.manual_seed(config.seed)  # as imitate does: the run's initial weights
+    fresh = _make_runner(config, None, env_seed=config.seed).alg
+    imitate(config, ImitationConfig(rounds=1, steps_per_round=4, updates_per_round=5, batch_size=4,
+                                    critic_weight=0.0), tmp_path / "a", progress=False)
+    row = json.loads((tmp_path / "a" / "imitation.jsonl").read_text())
+    assert row["critic_mse"] is None and np.isfinite(row["actor_mse"])
+    saved = read_checkpoint(tmp_path / "a" / "model_0.pt")
+    for name, value in fresh.critic.state_dict().items():
+        assert torch.equal(saved["critic_state_dict"][name], value), name
+    assert any(not torch.equal(saved["actor_state_dict"][k], v) for k, v in fresh.actor.state_dict().items())
+
+
 def test_refusals(imitation_run: Path) -> None:
     with pytest.raises(CheckpointError, match="already holds checkpoints"):
         imitate(tiny(num_envs=3), TINY_IMITATION, imitation_run, progress=False)
@@ -113,6 +129,8 @@ def test_refusals(imitation_run: Path) -> None:
         ImitationConfig(rounds=0)
     with pytest.raises(ValueError, match="expert_share_decay"):
         ImitationConfig(expert_share_decay=1.5)
+    with pytest.raises(ValueError, match="critic_weight must be >= 0"):
+        ImitationConfig(critic_weight=-1.0)
     with pytest.raises(ValueError, match="teacher must be one of"):
         ImitationConfig(teacher="oracle")
 

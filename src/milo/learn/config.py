@@ -374,7 +374,8 @@ class ImitationConfig:
     max_frames: int = 150_000
     """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
     critic_weight: float = 0.1
-    """Weight of the critic's return regression beside the actor's imitation loss."""
+    """Weight of the critic's return regression beside the actor's imitation loss; 0 leaves the
+    critic untrained (for a policy PPO will not fine-tune) and makes an update ~3x cheaper."""
     teacher: str = "bev_mpc"
     """``"bev_mpc"``: ``milo.nav.mpc.BevMPC`` on the student's own BEV (its labels are a function of
     what the student sees); ``"privileged"``: ``PrivilegedExpert`` on the simulator's state."""
@@ -389,6 +390,8 @@ class ImitationConfig:
                 raise ValueError(f"ImitationConfig.{name} must be at least 1, got {getattr(self, name)}")
         if not 0.0 <= self.expert_share_decay <= 1.0:
             raise ValueError(f"ImitationConfig.expert_share_decay must be in [0, 1], got {self.expert_share_decay}")
+        if self.critic_weight < 0:
+            raise ValueError(f"ImitationConfig.critic_weight must be >= 0, got {self.critic_weight}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"ImitationConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
 

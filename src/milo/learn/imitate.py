@@ -182,21 +182,26 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
 
 
 def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Dataset, cfg: ImitationConfig,
-         rng: np.random.Generator) -> dict[str, float]:
-    """``updates_per_round`` Adam steps on random mini-batches of the whole data set."""
+         rng: np.random.Generator) -> dict[str, float | None]:
+    """``updates_per_round`` Adam steps on random mini-batches of the whole data set; with
+    ``critic_weight`` 0 the critic is left out (no forward pass: the actor's update alone)."""
+    with_critic = cfg.critic_weight > 0
     actor.train()
     critic.train()
     a_sum = c_sum = 0.0
     for _ in range(cfg.updates_per_round):
         obs, actions, returns = data.sample(rng, cfg.batch_size)
         batch = bev_observations(obs)
-        a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions))
-        c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns))
+        loss = a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions))
+        if with_critic:
+            c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns))
+            loss = a_loss + cfg.critic_weight * c_loss
+            c_sum += c_loss.item()
         optimizer.zero_grad()
-        (a_loss + cfg.critic_weight * c_loss).backward()
+        loss.backward()
         optimizer.step()
         a_sum += a_loss.item()
-        c_sum += c_loss.item()
     actor.eval()
     critic.eval()
-    return {"actor_mse": a_sum / cfg.updates_per_round, "critic_mse": c_sum / cfg.updates_per_round}
+    return {"actor_mse": a_sum / cfg.updates_per_round,
+            "critic_mse": c_sum / cfg.updates_per_round if with_critic else None}
