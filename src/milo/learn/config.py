@@ -375,7 +375,8 @@ class ImitationConfig:
     """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
     critic_weight: float = 0.1
     """Weight of the critic's return regression beside the actor's imitation loss; 0 leaves the
-    critic untrained (for a policy PPO will not fine-tune) and makes an update ~3x cheaper."""
+    critic untrained (for a policy PPO will not fine-tune) and halves an update's cost (a batch of
+    256 at 40 px: 34-40 ms instead of 66-67 ms, medians on this machine)."""
     teacher: str = "bev_mpc"
     """``"bev_mpc"``: ``milo.nav.mpc.BevMPC`` on the student's own BEV (its labels are a function of
     what the student sees); ``"privileged"``: ``PrivilegedExpert`` on the simulator's state."""
