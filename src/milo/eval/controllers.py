@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from milo.eval.scene import SceneGeometry
-from milo.geometry import VelocityLimits
+from milo.geometry import VelocityLimits, action_to_twist
 from milo.nav.costmap import CostmapConfig, CostmapPlanner, CostmapTracker
 from milo.sim import kernels
 from milo.spec import Label, metres_per_px
@@ -75,11 +75,7 @@ class PolicyController:
         self.policy.reset()
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
-        a = self.policy.act(obs).astype(np.float64)
-        lim = self.limits
-        scale = np.array([c.speed_mps for c in ctxs])[:, None] / lim.target_forward_mps
-        return scale * np.stack([lim.target_forward_mps + a[:, 0] * lim.forward_action_scale_mps,
-                                 a[:, 1] * lim.max_lateral_mps, a[:, 2] * lim.max_yaw_radps], axis=1)
+        return action_to_twist(self.policy.act(obs), np.array([c.speed_mps for c in ctxs]), self.limits)
 
 
 class CostmapController:

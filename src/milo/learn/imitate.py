@@ -105,12 +105,9 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     runner = _make_runner(config, None, env_seed=config.seed)
     wall_before = 0.0
     if config.init_encoder:
-        from milo.learn.pretrain import EncoderError, load_encoder
+        from milo.learn.pretrain import load_encoder
 
-        try:
-            wall_before = load_encoder(runner, config.init_encoder, config)
-        except EncoderError as e:
-            raise CheckpointError(str(e)) from e
+        wall_before = load_encoder(runner, config.init_encoder, config)
     runner.wall_s_before = wall_before
     actor, critic = runner.alg.actor, runner.alg.critic
     env = runner.env.env

@@ -26,7 +26,7 @@ import torch
 from tqdm import tqdm
 
 from milo.learn.config import EncoderPretrainConfig, TrainConfig
-from milo.learn.train import actor_model
+from milo.learn.train import CheckpointError, actor_model
 
 ENCODER_PREFIX = "cnns."
 """State-dict prefix of the image encoders in rsl-rl's ``CNNModel``; only these weights are kept."""
@@ -35,8 +35,9 @@ ENCODER_FIELDS = ("obs_size_px", "cnn_padding", "viewport_m")
 """TrainConfig fields an encoder must have been pretrained under to fit a run."""
 
 
-class EncoderError(ValueError):
-    """An encoder file that is missing, unreadable or made for other inputs."""
+class EncoderError(CheckpointError):
+    """An encoder file that is missing, unreadable or made for other inputs (a ``CheckpointError``,
+    so ``milo train`` reports it like a bad checkpoint)."""
 
 
 @dataclass(frozen=True)

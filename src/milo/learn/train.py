@@ -263,12 +263,9 @@ def train(config: TrainConfig, run_dir: str | Path, *, resume: bool = False, pro
     torch.manual_seed(config.seed + 100_003 * start_it)
     runner = _make_runner(config, run_dir, env_seed=config.seed + 100_003 * start_it)
     if config.init_encoder and not resume:  # a resumed run's checkpoint already holds it
-        from milo.learn.pretrain import EncoderError, load_encoder
+        from milo.learn.pretrain import load_encoder
 
-        try:
-            wall_before += load_encoder(runner, config.init_encoder, config)
-        except EncoderError as e:
-            raise CheckpointError(str(e)) from e
+        wall_before += load_encoder(runner, config.init_encoder, config)
     runner.wall_s_before = wall_before
     if resume or parent is not None:
         runner.load(str(ckpt if resume else parent))
