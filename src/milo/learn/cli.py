@@ -53,9 +53,13 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
     hints = typing.get_type_hints(ImitationConfig)
     group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
     for f in dataclasses.fields(ImitationConfig):
-        if hints[f.name] in (int, float, str):
-            group.add_argument("--imitation-" + f.name.replace("_", "-"), dest="imitation_" + f.name,
-                               type=hints[f.name], default=argparse.SUPPRESS, help=f"default {f.default}")
+        flag, dest = "--imitation-" + f.name.replace("_", "-"), "imitation_" + f.name
+        if hints[f.name] is bool:
+            group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                               help=f"default {f.default}")
+        elif hints[f.name] in (int, float, str):
+            group.add_argument(flag, dest=dest, type=hints[f.name], default=argparse.SUPPRESS,
+                               help=f"default {f.default}")
 
 
 def _imitation_config(args: argparse.Namespace) -> ImitationConfig:

@@ -371,6 +371,13 @@ class ImitationConfig:
     updates_per_round: int = 300
     batch_size: int = 256
     learning_rate: float = 1e-3
+    final_lr_ratio: float = 1.0
+    """The learning rate falls on a cosine from ``learning_rate`` in round 0 to ``learning_rate x
+    final_lr_ratio`` in the last of ``rounds`` (1: constant)."""
+    mirror: bool = False
+    """Train on every sampled frame or its left-right mirror (half of each batch, columns flipped,
+    lateral and yaw labels negated): the task is mirror-symmetric (the handler walks on either
+    side, roads bend either way), so this doubles the distinct frames for free."""
     max_frames: int = 150_000
     """Data set cap (40 px stacks: 14.4 kB each); beyond it the oldest frames are dropped."""
     critic_weight: float = 0.1
@@ -391,6 +398,8 @@ class ImitationConfig:
                 raise ValueError(f"ImitationConfig.{name} must be at least 1, got {getattr(self, name)}")
         if not 0.0 <= self.expert_share_decay <= 1.0:
             raise ValueError(f"ImitationConfig.expert_share_decay must be in [0, 1], got {self.expert_share_decay}")
+        if not 0.0 < self.final_lr_ratio <= 1.0:
+            raise ValueError(f"ImitationConfig.final_lr_ratio must be in (0, 1], got {self.final_lr_ratio}")
         if self.critic_weight < 0:
             raise ValueError(f"ImitationConfig.critic_weight must be >= 0, got {self.critic_weight}")
         if self.teacher not in TEACHERS:

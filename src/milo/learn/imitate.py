@@ -70,10 +70,29 @@ class _Dataset:
         self._next = int(rows[-1] + 1) % self.cap
         self.size = min(self.size + len(obs), self.cap)
 
-    def sample(self, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def sample(self, rng: np.random.Generator, batch: int,
+               mirror: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``batch`` random frames; with ``mirror`` a random half of them flipped left-right."""
         assert self.obs is not None
         idx = rng.integers(0, self.size, batch)
-        return self.obs[idx], self.actions[idx], self.returns[idx]
+        obs, actions = self.obs[idx], self.actions[idx]
+        if mirror:
+            flip = rng.random(batch) < 0.5
+            obs[flip], actions[flip] = mirror_frames(obs[flip], actions[flip])
+        return obs, actions, self.returns[idx]
+
+
+def mirror_frames(obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left-right mirror of BEV stacks (N, C, S, S) and their actions (N, 3): columns flipped (the
+    body's y axis, ``milo.spec.body_to_pixel``), lateral and yaw negated."""
+    return obs[..., ::-1], actions * np.array([1.0, -1.0, -1.0], dtype=actions.dtype)
+
+
+def cosine_lr(config: ImitationConfig, rnd: int) -> float:
+    """Learning rate of round ``rnd``: a cosine from ``learning_rate`` to ``learning_rate x final_lr_ratio``."""
+    frac = min(rnd / max(config.rounds - 1, 1), 1.0)
+    ratio = config.final_lr_ratio + (1.0 - config.final_lr_ratio) * 0.5 * (1.0 + np.cos(np.pi * frac))
+    return config.learning_rate * float(ratio)
 
 
 def discounted_returns(rewards: np.ndarray, dones: np.ndarray, bootstrap: np.ndarray, gamma: float) -> np.ndarray:
@@ -157,10 +176,12 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
         data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1))
         t1 = time.perf_counter()
+        for group in optimizer.param_groups:
+            group["lr"] = cosine_lr(imitation, rnd)
         losses = _fit(actor, critic, optimizer, data, imitation, rng)
         row = {"round": rnd, "wall_s": wall_before + time.perf_counter() - started, "expert_share": share,
                "frames": data.size, "collect_s": collect_s,
-               "fit_s": time.perf_counter() - t1, "student_episodes": ended,
+               "fit_s": time.perf_counter() - t1, "lr": cosine_lr(imitation, rnd), "student_episodes": ended,
                "student_collision_free": free / ended if ended else None, **losses}
         with history_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
@@ -187,7 +208,7 @@ def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Datas
     critic.train()
     a_sum = c_sum = 0.0
     for _ in range(cfg.updates_per_round):
-        obs, actions, returns = data.sample(rng, cfg.batch_size)
+        obs, actions, returns = data.sample(rng, cfg.batch_size, cfg.mirror)
         batch = bev_observations(obs)
         loss = a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions))
         if with_critic:
