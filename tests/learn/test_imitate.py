@@ -11,7 +11,7 @@ import torch
 
 from milo.learn.cli import _run
 from milo.learn.config import ImitationConfig
-from milo.learn.imitate import discounted_returns, imitate
+from milo.learn.imitate import _Dataset, cosine_lr, discounted_returns, imitate, mirror_frames
 from milo.learn.train import CheckpointError, export_checkpoint, read_checkpoint, train
 from milo.nav.policy import load_policy
 
@@ -122,6 +122,68 @@ def test_critic_weight_zero_fits_the_actor_alone(tmp_path: Path) -> None:
     assert any(not torch.equal(saved["actor_state_dict"][k], v) for k, v in fresh.actor.state_dict().items())
 
 
+def test_mirrored_frames_carry_the_teachers_mirrored_labels() -> None:
+    """Mirror augmentation is only right if the mirrored label is what the teacher does in the mirrored
+    state: the BEV planner on real simulator frames, handle offset and last command mirrored too."""
+    from milo.nav.mpc import BevMPC
+    from milo.sim.env import make_vec_env
+
+    env = make_vec_env(16, seed=9, obs_size_px=40)
+    obs, _ = env.reset()
+    planner = BevMPC()
+    for _ in range(15):
+        obs, *_ = env.step(planner.act(obs, env.speed_mps, env.handler_body, env.prev_actions))
+    labels = planner.act(obs, env.speed_mps, env.handler_body, env.prev_actions)
+    m_obs, m_labels = mirror_frames(obs, labels)
+    flip = np.array([1.0, -1.0, -1.0], dtype=np.float32)
+    again = planner.act(np.ascontiguousarray(m_obs), env.speed_mps, env.handler_body * flip[:2],
+                        env.prev_actions * flip)
+    # exact in most states; the rest differ where a rollout point lies on a pixel edge (the
+    # planner reads the pixel right of its centre line): on 2,560 states 85 % exact, squared
+    # difference 0.0024, against a label power of 0.107
+    diff = ((again - m_labels) ** 2).mean(axis=1)
+    assert (diff < 1e-6).mean() >= 0.6, diff
+    assert diff.mean() < 0.1 * (labels**2).mean(), diff
+    assert not np.allclose(labels[:, 1:], 0.0)  # the frames include turns, so the check can fail
+
+
+def test_dataset_mirrors_half_of_a_batch() -> None:
+    data = _Dataset(8)
+    obs = np.arange(8 * 9 * 4 * 4, dtype=np.uint8).reshape(8, 9, 4, 4)
+    actions = np.tile(np.array([[0.5, 0.25, -0.75]], dtype=np.float32), (8, 1))
+    data.add(obs, actions, np.zeros(8, dtype=np.float32))
+    got_obs, got_actions, _ = data.sample(np.random.default_rng(0), 400, mirror=True)
+    flipped = got_actions[:, 1] < 0
+    assert 0.4 < flipped.mean() < 0.6
+    np.testing.assert_array_equal(got_actions[flipped], [[0.5, -0.25, 0.75]] * int(flipped.sum()))
+    originals = {o.tobytes() for o in obs}
+    assert all(o[..., ::-1].tobytes() in originals for o in got_obs[flipped])
+    assert all(o.tobytes() in originals for o in got_obs[~flipped])
+    plain_obs, plain_actions, _ = data.sample(np.random.default_rng(0), 50)
+    assert (plain_actions == actions[0]).all() and all(o.tobytes() in originals for o in plain_obs)
+
+
+def test_learning_rate_falls_on_a_cosine_and_is_logged(tmp_path: Path) -> None:
+    cfg = ImitationConfig(rounds=3, steps_per_round=3, updates_per_round=2, batch_size=4, final_lr_ratio=0.1,
+                          mirror=True)
+    assert [cosine_lr(cfg, r) for r in range(3)] == pytest.approx([1e-3, 5.5e-4, 1e-4])
+    assert cosine_lr(ImitationConfig(), 30) == ImitationConfig().learning_rate  # ratio 1: constant
+    imitate(tiny(num_envs=2), cfg, tmp_path / "r", progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "r" / "imitation.jsonl").read_text().splitlines()]
+    assert [r["lr"] for r in rows] == pytest.approx([1e-3, 5.5e-4, 1e-4])
+
+
+def test_cli_imitation_flags_reach_the_config() -> None:
+    from milo.cli import build_parser
+    from milo.learn.cli import _imitation_config
+
+    args = build_parser().parse_args(["train", "--imitate", "--imitation-mirror", "--imitation-final-lr-ratio",
+                                      "0.2", "--imitation-rounds", "7"])
+    cfg = _imitation_config(args)
+    assert cfg.mirror and cfg.final_lr_ratio == 0.2 and cfg.rounds == 7
+    assert not _imitation_config(build_parser().parse_args(["train", "--imitate"])).mirror
+
+
 def test_refusals(imitation_run: Path) -> None:
     with pytest.raises(CheckpointError, match="already holds checkpoints"):
         imitate(tiny(num_envs=3), TINY_IMITATION, imitation_run, progress=False)
@@ -131,6 +193,8 @@ def test_refusals(imitation_run: Path) -> None:
         ImitationConfig(expert_share_decay=1.5)
     with pytest.raises(ValueError, match="critic_weight must be >= 0"):
         ImitationConfig(critic_weight=-1.0)
+    with pytest.raises(ValueError, match="final_lr_ratio must be in"):
+        ImitationConfig(final_lr_ratio=0.0)
     with pytest.raises(ValueError, match="teacher must be one of"):
         ImitationConfig(teacher="oracle")
 
