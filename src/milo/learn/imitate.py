@@ -20,8 +20,10 @@ Each round the envs run for ``steps_per_round`` steps, each step driven by the t
 probability ``expert_share_decay ** round`` (round 0: the teacher alone) and by the student's mean
 action otherwise; the teacher labels every visited state, the labels are added to one growing
 data set (DAgger's aggregation, Ross et al. 2011), and the student takes ``updates_per_round``
-Adam steps of mean-squared error on it. The critic is fitted alongside on the discounted training
-returns of the same rollouts, so PPO starts from a critic that knows the task. rsl-rl's own
+Adam steps of mean-squared error on it (optionally on left-right mirrored frames too, ``mirror``,
+at a learning rate that may fall on a cosine, ``final_lr_ratio``). The critic is fitted alongside
+on the discounted training returns of the same rollouts, so PPO starts from a critic that knows
+the task (unless ``critic_weight`` is 0). rsl-rl's own
 ``Distillation`` needs its teacher to be a network over an observation group and keeps no data
 set between iterations; these teachers are planners.
 
@@ -176,12 +178,13 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
         data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1))
         t1 = time.perf_counter()
+        lr = cosine_lr(imitation, rnd)
         for group in optimizer.param_groups:
-            group["lr"] = cosine_lr(imitation, rnd)
+            group["lr"] = lr
         losses = _fit(actor, critic, optimizer, data, imitation, rng)
         row = {"round": rnd, "wall_s": wall_before + time.perf_counter() - started, "expert_share": share,
                "frames": data.size, "collect_s": collect_s,
-               "fit_s": time.perf_counter() - t1, "lr": cosine_lr(imitation, rnd), "student_episodes": ended,
+               "fit_s": time.perf_counter() - t1, "lr": lr, "student_episodes": ended,
                "student_collision_free": free / ended if ended else None, **losses}
         with history_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
