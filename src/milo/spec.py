@@ -121,7 +121,7 @@ def decode(rgb: np.ndarray) -> np.ndarray:
     """(..., H, W, 3) RGB image(s) -> (..., H, W) labels; raises on a colour outside the palette."""
     rgb = np.asarray(rgb)
     if rgb.ndim < 3 or rgb.shape[-1] != 3:
-        raise ValueError(f"expected an (H, W, 3) image, got shape {rgb.shape}")
+        raise ValueError(f"expected (..., H, W, 3) RGB image(s), got shape {rgb.shape}")
     key = (rgb[..., 0].astype(np.int32) << 16) | (rgb[..., 1].astype(np.int32) << 8) | rgb[..., 2]
     pal = (PALETTE[:, 0].astype(np.int32) << 16) | (PALETTE[:, 1].astype(np.int32) << 8) | PALETTE[:, 2]
     out = np.full(key.shape, -1, dtype=np.int16)
