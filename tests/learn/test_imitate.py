@@ -13,6 +13,7 @@ from milo.learn.cli import _run
 from milo.learn.config import ImitationConfig
 from milo.learn.imitate import _Dataset, cosine_lr, discounted_returns, imitate, mirror_frames
 from milo.learn.train import CheckpointError, export_checkpoint, read_checkpoint, train
+from milo.nav.mpc import BevMPCConfig
 from milo.nav.policy import load_policy
 
 from .conftest import tiny
@@ -182,6 +183,12 @@ def test_cli_imitation_flags_reach_the_config() -> None:
     cfg = _imitation_config(args)
     assert cfg.mirror and cfg.final_lr_ratio == 0.2 and cfg.rounds == 7
     assert not _imitation_config(build_parser().parse_args(["train", "--imitate"])).mirror
+    teacher = _imitation_config(build_parser().parse_args(
+        ["train", "--imitate", "--imitation-mpc-change-cost", "0", "--imitation-mpc-horizon-steps", "16"])).mpc
+    assert (teacher.change_cost, teacher.horizon_steps, teacher.hold_steps) == (0.0, 16, BevMPCConfig().hold_steps)
+    assert _imitation_config(build_parser().parse_args(["train", "--imitate"])).mpc == BevMPCConfig()
+    with pytest.raises(ValueError, match="hold_steps <= horizon_steps"):
+        _imitation_config(build_parser().parse_args(["train", "--imitate", "--imitation-mpc-horizon-steps", "2"]))
 
 
 def test_refusals(imitation_run: Path) -> None:

@@ -27,6 +27,8 @@ from pathlib import Path
 if typing.TYPE_CHECKING:
     from milo.learn.config import ImitationConfig
 
+MPC_PREFIX = "imitation_mpc_"
+"""Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s scalar fields)."""
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import TrainConfig
@@ -60,14 +62,27 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
         elif hints[f.name] in (int, float, str):
             group.add_argument(flag, dest=dest, type=hints[f.name], default=argparse.SUPPRESS,
                                help=f"default {f.default}")
+    from milo.nav.mpc import BevMPCConfig
+
+    mpc_hints = typing.get_type_hints(BevMPCConfig)
+    for f in dataclasses.fields(BevMPCConfig):  # the BEV teacher's scalar settings
+        if mpc_hints[f.name] in (int, float):
+            group.add_argument("--imitation-mpc-" + f.name.replace("_", "-"), dest=MPC_PREFIX + f.name,
+                               type=mpc_hints[f.name], default=argparse.SUPPRESS,
+                               help=f"the BEV teacher's {f.name}, default {f.default}")
 
 
 def _imitation_config(args: argparse.Namespace) -> ImitationConfig:
     from milo.learn.config import ImitationConfig
+    from milo.nav.mpc import BevMPCConfig
 
     names = {f.name for f in dataclasses.fields(ImitationConfig)}
-    return ImitationConfig(**{k.removeprefix("imitation_"): v for k, v in vars(args).items()
-                              if k.startswith("imitation_") and k.removeprefix("imitation_") in names})
+    values = {k.removeprefix("imitation_"): v for k, v in vars(args).items()
+              if k.startswith("imitation_") and k.removeprefix("imitation_") in names}
+    mpc = {k.removeprefix(MPC_PREFIX): v for k, v in vars(args).items() if k.startswith(MPC_PREFIX)}
+    if mpc:
+        values["mpc"] = BevMPCConfig(**mpc)
+    return ImitationConfig(**values)
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
