@@ -184,8 +184,10 @@ def test_cli_imitation_flags_reach_the_config() -> None:
     assert cfg.mirror and cfg.final_lr_ratio == 0.2 and cfg.rounds == 7
     assert not _imitation_config(build_parser().parse_args(["train", "--imitate"])).mirror
     teacher = _imitation_config(build_parser().parse_args(
-        ["train", "--imitate", "--imitation-mpc-change-cost", "0", "--imitation-mpc-horizon-steps", "16"])).mpc
+        ["train", "--imitate", "--imitation-mpc-change-cost", "0", "--imitation-mpc-horizon-steps", "16",
+         "--imitation-mpc-lateral-actions", "-1", "0", "1"])).mpc
     assert (teacher.change_cost, teacher.horizon_steps, teacher.hold_steps) == (0.0, 16, BevMPCConfig().hold_steps)
+    assert teacher.lateral_actions == (-1.0, 0.0, 1.0) and len(teacher.candidates()) == 3 * 3 * 5
     assert _imitation_config(build_parser().parse_args(["train", "--imitate"])).mpc == BevMPCConfig()
     with pytest.raises(ValueError, match="hold_steps <= horizon_steps"):
         _imitation_config(build_parser().parse_args(["train", "--imitate", "--imitation-mpc-horizon-steps", "2"]))

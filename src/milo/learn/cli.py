@@ -28,7 +28,7 @@ if typing.TYPE_CHECKING:
     from milo.learn.config import ImitationConfig
 
 MPC_PREFIX = "imitation_mpc_"
-"""Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s scalar fields)."""
+"""Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s numbers and candidate lists)."""
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import TrainConfig
@@ -65,11 +65,14 @@ def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
     from milo.nav.mpc import BevMPCConfig
 
     mpc_hints = typing.get_type_hints(BevMPCConfig)
-    for f in dataclasses.fields(BevMPCConfig):  # the BEV teacher's scalar settings
-        if mpc_hints[f.name] in (int, float):
-            group.add_argument("--imitation-mpc-" + f.name.replace("_", "-"), dest=MPC_PREFIX + f.name,
-                               type=mpc_hints[f.name], default=argparse.SUPPRESS,
+    for f in dataclasses.fields(BevMPCConfig):  # the BEV teacher's numbers and candidate lists
+        flag, dest, hint = "--imitation-mpc-" + f.name.replace("_", "-"), MPC_PREFIX + f.name, mpc_hints[f.name]
+        if hint in (int, float):
+            group.add_argument(flag, dest=dest, type=hint, default=argparse.SUPPRESS,
                                help=f"the BEV teacher's {f.name}, default {f.default}")
+        elif typing.get_origin(hint) is tuple:
+            group.add_argument(flag, dest=dest, type=typing.get_args(hint)[0], nargs="+", default=argparse.SUPPRESS,
+                               help=f"the BEV teacher's {f.name}, default {' '.join(map(str, f.default))}")
 
 
 def _imitation_config(args: argparse.Namespace) -> ImitationConfig:
@@ -79,7 +82,8 @@ def _imitation_config(args: argparse.Namespace) -> ImitationConfig:
     names = {f.name for f in dataclasses.fields(ImitationConfig)}
     values = {k.removeprefix("imitation_"): v for k, v in vars(args).items()
               if k.startswith("imitation_") and k.removeprefix("imitation_") in names}
-    mpc = {k.removeprefix(MPC_PREFIX): v for k, v in vars(args).items() if k.startswith(MPC_PREFIX)}
+    mpc = {k.removeprefix(MPC_PREFIX): tuple(v) if isinstance(v, list) else v
+           for k, v in vars(args).items() if k.startswith(MPC_PREFIX)}
     if mpc:
         values["mpc"] = BevMPCConfig(**mpc)
     return ImitationConfig(**values)
