@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -65,6 +66,35 @@ def test_student_learns_the_teachers_actions(imitation_run: Path, tmp_path: Path
         error = float(((student.forward_coarse(x).numpy() - y) ** 2).mean())
     assert (y ** 2).mean() > 0.01  # the teacher did more than walk straight
     assert error < 0.3 * float((y ** 2).mean())  # far better than a network that outputs 0
+
+
+def test_teacher_labels_from_the_finer_render(tmp_path: Path) -> None:
+    from milo.learn.train import policy_from_checkpoint, training_env
+    from milo.nav.mpc import SimBevMPC
+
+    config = tiny(num_envs=3)
+    one = ImitationConfig(rounds=1, steps_per_round=20, updates_per_round=200, batch_size=32,
+                          teacher_obs_size_px=200)
+    imitate(config, one, tmp_path / "fine", progress=False)
+    # replay round 0 (the teacher drives alone) at 200 px; the student saw the block centres
+    env = training_env(config, config.seed, 200)
+    obs, _ = env.reset()
+    teacher = SimBevMPC(env, one.mpc)
+    fine, coarse, centres = [], [], []
+    for _ in range(one.steps_per_round):
+        centres.append(np.ascontiguousarray(obs[:, :, 2::5, 2::5]))
+        fine.append(teacher.act(obs))
+        coarse.append(teacher.act(centres[-1]))  # what the 40 px teacher would have said
+        obs, *_ = env.step(fine[-1])
+    y_fine, y_coarse = np.concatenate(fine), np.concatenate(coarse)
+    assert ((y_fine - y_coarse) ** 2).mean() > 0.002  # the two resolutions label differently
+    student, _, _ = policy_from_checkpoint(tmp_path / "fine" / "model_0.pt")
+    with torch.no_grad():
+        out = student.forward_coarse(torch.from_numpy(np.concatenate(centres)).float() / 255.0).numpy()
+    assert ((out - y_fine) ** 2).mean() < ((out - y_coarse) ** 2).mean()  # it learned the fine labels
+    with pytest.raises(ValueError, match="odd multiple of obs_size_px 40"):
+        imitate(config, dataclasses.replace(one, teacher_obs_size_px=80), tmp_path / "even", progress=False)
+    assert not (tmp_path / "even").exists()  # refused before anything is written
 
 
 def test_checkpoint_exports_and_ppo_fine_tunes_it(imitation_run: Path, tmp_path: Path) -> None:

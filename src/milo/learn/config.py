@@ -391,6 +391,12 @@ class ImitationConfig:
     """The privileged teacher's settings."""
     mpc: BevMPCConfig = field(default_factory=BevMPCConfig)
     """The BEV teacher's settings."""
+    teacher_obs_size_px: int = 0
+    """Render size the teacher labels from; 0: the student's ``obs_size_px``. An odd multiple of it
+    (200 for 40 px) renders the envs at that size and gives the student the centre pixels of each
+    block, the same sampling as the exported network's (``milo.learn.network``): the BEV planner's
+    labels are then those of its 200 px rollouts (91.8 % against 90.0 % held-out), at ~1.5x the
+    cost of a round."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
@@ -404,6 +410,8 @@ class ImitationConfig:
             raise ValueError(f"ImitationConfig.critic_weight must be >= 0, got {self.critic_weight}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"ImitationConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
+        if self.teacher_obs_size_px < 0:
+            raise ValueError(f"ImitationConfig.teacher_obs_size_px must be >= 0, got {self.teacher_obs_size_px}")
 
     def to_dict(self) -> dict[str, Any]:
         return json_ready(dataclasses.asdict(self))

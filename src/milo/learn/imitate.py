@@ -27,6 +27,10 @@ the task (unless ``critic_weight`` is 0). rsl-rl's own
 ``Distillation`` needs its teacher to be a network over an observation group and keeps no data
 set between iterations; these teachers are planners.
 
+With ``teacher_obs_size_px`` (200 for the 40 px student) the envs render at that size: the teacher
+labels from the fine image and the student sees and stores each block's centre pixel, what the
+exported network samples from the robot's 200 px BEV.
+
 Episodes end at serious contacts, as in training, so the data cover fresh starts. The live
 quality figure, logged every round, is ``student_collision_free``: the share of the episodes that
 ended in the round, among those the student drove at least one step of, without such a contact
@@ -38,6 +42,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +52,7 @@ import torch
 from milo.learn.config import ImitationConfig, TrainConfig
 from milo.learn.expert import PrivilegedExpert
 from milo.learn.rsl_env import bev_observations
-from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint
+from milo.learn.train import CheckpointError, TrainResult, _make_runner, latest_checkpoint, training_env
 from milo.nav.mpc import SimBevMPC
 from milo.sim.rewards import SERIOUS_COLLISIONS
 
@@ -115,6 +120,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     what ``--init-from`` carries over)."""
     from tqdm import tqdm
 
+    stride = _teacher_stride(config, imitation)
     run_dir = Path(run_dir)
     if run_dir.is_dir() and latest_checkpoint(run_dir) is not None:
         raise CheckpointError(f"{run_dir}: already holds checkpoints; use a new folder")
@@ -131,7 +137,9 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         wall_before = load_encoder(runner, config.init_encoder, config)
     runner.wall_s_before = wall_before
     actor, critic = runner.alg.actor, runner.alg.critic
-    env = runner.env.env
+    # the envs the teacher labels: the runner's own, or ones rendered at teacher_obs_size_px
+    env = runner.env.env if stride == 1 else training_env(config, config.seed, stride * config.obs_size_px)
+    student_view = _centre_pixels(stride)
     teacher = (SimBevMPC(env, imitation.mpc) if imitation.teacher == "bev_mpc"
                else PrivilegedExpert(env, imitation.expert))
     params = list(dict.fromkeys([*actor.parameters(), *critic.parameters()]))
@@ -139,7 +147,8 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     rng = np.random.default_rng(config.seed)
     data = _Dataset(imitation.max_frames)
     n, steps = env.num_envs, imitation.steps_per_round
-    obs, _ = env.reset()
+    teacher_obs = env.reset()[0]
+    obs = student_view(teacher_obs)
     history_path = run_dir / "imitation.jsonl"
     history_path.write_text("")
     started = time.perf_counter()
@@ -157,12 +166,14 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         ended = free = 0
         for t in range(steps):
             frames[t] = obs
-            labels[t] = teacher.act(obs)
+            labels[t] = teacher.act(teacher_obs)
             with torch.no_grad():
                 student = actor(bev_observations(obs)).clamp(-1.0, 1.0).numpy()
             use_expert = rng.random(n) < share
             by_student |= ~use_expert
-            obs, reward, terminated, truncated, info = env.step(np.where(use_expert[:, None], labels[t], student))
+            teacher_obs, reward, terminated, truncated, info = env.step(
+                np.where(use_expert[:, None], labels[t], student))
+            obs = student_view(teacher_obs)
             rewards[t], done = reward, terminated | truncated
             dones[t] = done
             hit |= info["collisions"][:, list(SERIOUS_COLLISIONS)].any(axis=1)
@@ -200,6 +211,25 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     return TrainResult(run_dir=run_dir, checkpoint=last, iterations=rnd + 1,
                        env_steps=(rnd + 1) * steps * n, wall_s=row["wall_s"],
                        final_metrics=row)
+
+
+def _teacher_stride(config: TrainConfig, imitation: ImitationConfig) -> int:
+    """k with ``teacher_obs_size_px`` = k x ``obs_size_px`` (1 without it); refuses a k that is not odd."""
+    size = imitation.teacher_obs_size_px or config.obs_size_px
+    stride = size // config.obs_size_px
+    if stride * config.obs_size_px != size or stride % 2 == 0:
+        raise ValueError(f"ImitationConfig.teacher_obs_size_px must be an odd multiple of obs_size_px "
+                         f"{config.obs_size_px} (only then do block centres fall on pixel centres), got {size}")
+    return stride
+
+
+def _centre_pixels(stride: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The student's view of the teacher's (N, C, kS, kS) stacks: every block's centre pixel,
+    ``x[..., k//2::k, k//2::k]``, as the exported network samples the 200 px BEV."""
+    if stride == 1:
+        return lambda obs: obs
+    offset = stride // 2
+    return lambda obs: np.ascontiguousarray(obs[:, :, offset::stride, offset::stride])
 
 
 def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Dataset, cfg: ImitationConfig,

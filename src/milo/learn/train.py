@@ -121,12 +121,23 @@ def training_terminations(config: TrainConfig) -> tuple[str, ...]:
     return tuple(COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS) if config.terminate_on_collision else ()
 
 
+def training_env(config: TrainConfig, env_seed: int, obs_size_px: int | None = None) -> Any:
+    """The training envs of ``config`` (rewards, episode ends, world settings), rendered at
+    ``obs_size_px`` (default: the config's)."""
+    from milo.sim.env import make_vec_env
+    from milo.sim.generate import WorldGenConfig
+
+    return make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
+                        obs_size_px=obs_size_px or config.obs_size_px, rewards=training_rewards(config),
+                        terminate_on=training_terminations(config),
+                        world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
+                                             obstacle_count_range=config.obstacle_count_range))
+
+
 def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> Any:
     from rsl_rl.runners import OnPolicyRunner
 
     from milo.learn.rsl_env import RslGuideDogEnv
-    from milo.sim.env import make_vec_env
-    from milo.sim.generate import WorldGenConfig
 
     class MiloRunner(OnPolicyRunner):
         """rsl-rl's runner with atomic checkpoints that carry the milo config and wall time."""
@@ -141,11 +152,7 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
             super().save(tmp, info)
             os.replace(tmp, path)
 
-    env = RslGuideDogEnv(make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
-                                      obs_size_px=config.obs_size_px, rewards=training_rewards(config),
-                                      terminate_on=training_terminations(config),
-                                      world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
-                                                            obstacle_count_range=config.obstacle_count_range)))
+    env = RslGuideDogEnv(training_env(config, env_seed))
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both model summaries
         return MiloRunner(env, config.rsl_rl_cfg(), log_dir=None if run_dir is None else str(run_dir), device="cpu")
 

@@ -104,8 +104,12 @@ class BevMPCConfig(RolloutConfig):
     giving way; ``policies/README.md``): the cheapest command alone 80.5 %, + the clearance
     term 87 %, + the soft-min average at temperature 1: 91.5 % at 0.67 m/s, with ``slow_cost``
     2.0 instead of 1.5: 90 % at 0.71 m/s; on 500: that 90.4 % at 0.71 m/s, turns held 6 steps
-    instead of 4 (the default here) 91.2 % at 0.73 m/s."""
+    instead of 4 (the default here) 91.2 % at 0.73 m/s; seven lateral steps instead of five 93.6 %
+    at 0.74 m/s (a second validation set, seed 3000003: 91.0 % against 90.2 %)."""
 
+    lateral_actions: tuple[float, ...] = (-1.0, -0.66, -0.33, 0.0, 0.33, 0.66, 1.0)
+    """Seven lateral steps (105 commands with the five yaw steps and three speeds): the side-steps
+    past a wall or an obstacle in a narrow road come in finer sizes."""
     hold_steps: int = 6
     slow_cost: float = 2.0
     clearance_cost: float = 2.0
