@@ -9,8 +9,8 @@ a contact, off-road ground under its centre costs a little, and so does coming c
 is the soft-min average of the commands (weights ``exp(-cost / temperature)``), which walks more
 carefully than the single cheapest command and is a smooth function of the image.
 
-Why it exists: it keeps 91.8 % of the 500 held-out episodes free of wall, obstacle and pedestrian
-contacts (at 200 px; 90.0 % at the training resolution, 40 px) where PPO's CNN plateaued at ~70 %
+Why it exists: it keeps 91.4 % of the 500 held-out episodes free of wall, obstacle and pedestrian
+contacts (at 200 px; 90.8 % at the training resolution, 40 px) where PPO's CNN plateaued at ~70 %
 (``policies/README.md``), so the information is in the BEV; it is the teacher that
 ``milo.learn.imitate`` distils into the onboard CNN. It needs no network and runs onboard from
 the same inputs as the policy (BEV, handle encoders, D-pad speed, previous command).
