@@ -30,6 +30,7 @@ if typing.TYPE_CHECKING:
 MPC_PREFIX = "imitation_mpc_"
 """Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s numbers and candidate lists)."""
 
+
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import TrainConfig
 

@@ -395,8 +395,9 @@ class ImitationConfig:
     """Render size the teacher labels from; 0: the student's ``obs_size_px``. An odd multiple of it
     (200 for 40 px) renders the envs at that size and gives the student the centre pixels of each
     block, the same sampling as the exported network's (``milo.learn.network``): the BEV planner's
-    labels are then those of its 200 px rollouts (91.8 % against 90.0 % held-out), at ~1.5x the
-    cost of a round."""
+    labels are then those of its 200 px rollouts (91.4 % of held-out episodes against 90.8 % at
+    40 px), at ~1.8x the cost of a round. Measured: ahead of the 40 px labels for the first 12 min
+    of v7's recipe, behind after (86-87 % of validation episodes at 30 min; ``policies/README.md``)."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
