@@ -31,70 +31,62 @@ MPC_PREFIX = "imitation_mpc_"
 """Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s numbers and candidate lists)."""
 
 
+def _add_fields(group: argparse._ArgumentGroup, cls: type, flag_prefix: str, dest_prefix: str,
+                help_prefix: str = "") -> None:
+    """One flag per bool, number, string or tuple field of the dataclass ``cls`` (nested configs are
+    left out), from the field defaults, not ``cls()``: ``TrainConfig``'s checks import the sim."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        flag, dest, hint = flag_prefix + f.name.replace("_", "-"), dest_prefix + f.name, hints[f.name]
+        if hint is bool:
+            group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                               help=f"{help_prefix}default {f.default}")
+        elif typing.get_origin(hint) is tuple:
+            group.add_argument(flag, dest=dest, type=typing.get_args(hint)[0], nargs="*", default=argparse.SUPPRESS,
+                               help=f"{help_prefix}default {' '.join(map(str, f.default))}")
+        elif hint in (int, float, str):
+            group.add_argument(flag, dest=dest, type=hint, default=argparse.SUPPRESS,
+                               help=f"{help_prefix}default {f.default}")
+
+
+def _field_values(args: argparse.Namespace, cls: type, dest_prefix: str) -> dict[str, object]:
+    """The ``_add_fields`` flags of ``cls`` that were given, by field name (lists back to tuples)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {k.removeprefix(dest_prefix): v for k, v in vars(args).items() if k.startswith(dest_prefix)}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names}
+
+
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import TrainConfig
 
-    hints = typing.get_type_hints(TrainConfig)
     group = p.add_argument_group("training configuration (defaults: TrainConfig, the paper's PPO table)")
-    for f in dataclasses.fields(TrainConfig):  # field defaults, not TrainConfig(): its checks import the sim
-        flag = "--" + f.name.replace("_", "-")
-        hint = hints[f.name]
-        default = f.default
-        if hint is bool:
-            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                               help=f"default {default}")
-        elif typing.get_origin(hint) is tuple:
-            group.add_argument(flag, dest=f.name, type=typing.get_args(hint)[0], nargs="*", default=argparse.SUPPRESS,
-                               help=f"default {' '.join(map(str, default))}")
-        else:
-            group.add_argument(flag, dest=f.name, type=hint, default=argparse.SUPPRESS, help=f"default {default}")
+    _add_fields(group, TrainConfig, "--", "")
 
 
 def _add_imitation_flags(p: argparse.ArgumentParser) -> None:
     from milo.learn.config import ImitationConfig
-
-    hints = typing.get_type_hints(ImitationConfig)
-    group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
-    for f in dataclasses.fields(ImitationConfig):
-        flag, dest = "--imitation-" + f.name.replace("_", "-"), "imitation_" + f.name
-        if hints[f.name] is bool:
-            group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                               help=f"default {f.default}")
-        elif hints[f.name] in (int, float, str):
-            group.add_argument(flag, dest=dest, type=hints[f.name], default=argparse.SUPPRESS,
-                               help=f"default {f.default}")
     from milo.nav.mpc import BevMPCConfig
 
-    mpc_hints = typing.get_type_hints(BevMPCConfig)
-    for f in dataclasses.fields(BevMPCConfig):  # the BEV teacher's numbers and candidate lists
-        flag, dest, hint = "--imitation-mpc-" + f.name.replace("_", "-"), MPC_PREFIX + f.name, mpc_hints[f.name]
-        if hint in (int, float):
-            group.add_argument(flag, dest=dest, type=hint, default=argparse.SUPPRESS,
-                               help=f"the BEV teacher's {f.name}, default {f.default}")
-        elif typing.get_origin(hint) is tuple:
-            group.add_argument(flag, dest=dest, type=typing.get_args(hint)[0], nargs="+", default=argparse.SUPPRESS,
-                               help=f"the BEV teacher's {f.name}, default {' '.join(map(str, f.default))}")
+    group = p.add_argument_group("imitation (with --imitate; defaults: ImitationConfig)")
+    _add_fields(group, ImitationConfig, "--imitation-", "imitation_")
+    _add_fields(group, BevMPCConfig, "--imitation-mpc-", MPC_PREFIX, "the BEV teacher's setting, ")
 
 
 def _imitation_config(args: argparse.Namespace) -> ImitationConfig:
     from milo.learn.config import ImitationConfig
     from milo.nav.mpc import BevMPCConfig
 
-    names = {f.name for f in dataclasses.fields(ImitationConfig)}
-    values = {k.removeprefix("imitation_"): v for k, v in vars(args).items()
-              if k.startswith("imitation_") and k.removeprefix("imitation_") in names}
-    mpc = {k.removeprefix(MPC_PREFIX): tuple(v) if isinstance(v, list) else v
-           for k, v in vars(args).items() if k.startswith(MPC_PREFIX)}
+    values = _field_values(args, ImitationConfig, "imitation_")
+    mpc = _field_values(args, BevMPCConfig, MPC_PREFIX)
     if mpc:
-        values["mpc"] = BevMPCConfig(**mpc)
-    return ImitationConfig(**values)
+        values["mpc"] = BevMPCConfig(**mpc)  # type: ignore[arg-type]
+    return ImitationConfig(**values)  # type: ignore[arg-type]
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
     from milo.learn.config import TrainConfig
 
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in vars(args).items() if k in names}
+    return _field_values(args, TrainConfig, "")
 
 
 def _run(args: argparse.Namespace) -> int:
