@@ -35,6 +35,7 @@ def test_run_writes_one_checkpoint_per_round_and_metrics(imitation_run: Path) ->
     assert [r["round"] for r in rows] == [0, 1, 2]
     assert [r["expert_share"] for r in rows] == [1.0, 0.5, 0.25]
     assert [r["frames"] for r in rows] == [18, 36, 54]
+    assert all(r["student_regret_mean"] is None for r in rows)  # regret_weight 0: not computed
     assert json.loads((imitation_run / "imitation.json").read_text())["rounds"] == 3
     infos = read_checkpoint(imitation_run / "model_2.pt")["infos"]
     assert infos["imitation_round"] == 2 and infos["wall_s"] > 0
@@ -182,16 +183,52 @@ def test_dataset_mirrors_half_of_a_batch() -> None:
     data = _Dataset(8)
     obs = np.arange(8 * 9 * 4 * 4, dtype=np.uint8).reshape(8, 9, 4, 4)
     actions = np.tile(np.array([[0.5, 0.25, -0.75]], dtype=np.float32), (8, 1))
-    data.add(obs, actions, np.zeros(8, dtype=np.float32))
-    got_obs, got_actions, _ = data.sample(np.random.default_rng(0), 400, mirror=True)
+    data.add(obs, actions, np.zeros(8, dtype=np.float32), np.ones(8, dtype=np.float32))
+    got_obs, got_actions, _, _ = data.sample(np.random.default_rng(0), 400, mirror=True)
     flipped = got_actions[:, 1] < 0
     assert 0.4 < flipped.mean() < 0.6
     np.testing.assert_array_equal(got_actions[flipped], [[0.5, -0.25, 0.75]] * int(flipped.sum()))
     originals = {o.tobytes() for o in obs}
     assert all(o[..., ::-1].tobytes() in originals for o in got_obs[flipped])
     assert all(o.tobytes() in originals for o in got_obs[~flipped])
-    plain_obs, plain_actions, _ = data.sample(np.random.default_rng(0), 50)
+    plain_obs, plain_actions, _, _ = data.sample(np.random.default_rng(0), 50)
     assert (plain_actions == actions[0]).all() and all(o.tobytes() in originals for o in plain_obs)
+
+
+def test_regret_weights_pull_the_fit_towards_the_heavy_frames() -> None:
+    """Two labels for one and the same frame: the plain fit lands between them, the weighted fit
+    (5 : 1) on the heavy one's side, towards the weighted mean (5 x 0.5 - 0.5) / 6 = 0.33."""
+    from milo.learn.imitate import _fit
+    from milo.learn.train import actor_model
+
+    torch.manual_seed(0)
+    config = tiny()
+    obs = np.full((2, 9, 40, 40), 128, dtype=np.uint8)
+    actions = np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]], dtype=np.float32)
+    fitted = []
+    for weights in ([1.0, 1.0], [5.0, 1.0]):
+        actor = actor_model(config, 3)
+        data = _Dataset(2)
+        data.add(obs, actions, np.zeros(2, dtype=np.float32), np.array(weights, dtype=np.float32))
+        cfg = ImitationConfig(updates_per_round=300, batch_size=8, critic_weight=0.0)
+        row = _fit(actor, actor, torch.optim.Adam(actor.parameters(), lr=3e-3), data, cfg, np.random.default_rng(0))
+        with torch.no_grad():
+            from milo.learn.rsl_env import bev_observations
+
+            fitted.append(float(actor(bev_observations(obs[:1]))[0, 0]))
+        assert row["actor_mse"] > 0.05  # unweighted, over 3 dims: 0.25 / 3 at the plain fit's 0
+    assert abs(fitted[0]) < 0.1
+    assert 0.15 < fitted[1] < 0.45
+
+
+def test_regret_weighted_run_logs_the_students_regret_and_weighs_its_frames(tmp_path: Path) -> None:
+    cfg = ImitationConfig(rounds=2, steps_per_round=20, updates_per_round=2, batch_size=4, regret_weight=0.05)
+    imitate(tiny(num_envs=4), cfg, tmp_path / "r", progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "r" / "imitation.jsonl").read_text().splitlines()]
+    # an untrained student drives into things the planner avoids
+    assert all(r["student_regret_mean"] > 0 for r in rows)
+    assert any(r["student_regret_over_50"] > 0 for r in rows)
+    assert json.loads((tmp_path / "r" / "imitation.json").read_text())["regret_weight"] == 0.05
 
 
 def test_learning_rate_falls_on_a_cosine_and_is_logged(tmp_path: Path) -> None:
@@ -236,6 +273,10 @@ def test_refusals(imitation_run: Path) -> None:
         ImitationConfig(final_lr_ratio=0.0)
     with pytest.raises(ValueError, match="teacher must be one of"):
         ImitationConfig(teacher="oracle")
+    with pytest.raises(ValueError, match="regret_weight >= 0"):
+        ImitationConfig(regret_weight=-0.1)
+    with pytest.raises(ValueError, match="regret_weight needs the 'bev_mpc' teacher"):
+        ImitationConfig(regret_weight=0.1, teacher="privileged")
 
 
 def test_cli_imitate_refuses_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -93,3 +94,17 @@ def test_linear_schedule_reaches_the_optimizer_and_survives_resume(tmp_path: Pat
     assert [r["learning_rate"] for r in rows] == pytest.approx([4e-4, 2e-4, 2e-4, 1e-4])
     optimizer = read_checkpoint(tmp_path / "lin" / "model_3.pt")["optimizer_state_dict"]
     assert optimizer["param_groups"][0]["lr"] == 0.0
+
+
+def test_training_episodes_are_as_long_as_the_config_says() -> None:
+    from milo.learn.train import training_env
+
+    env = training_env(tiny(num_envs=3, episode_steps=5, terminate_on_collision=False), env_seed=0)
+    env.reset()
+    ends = []
+    for _ in range(10):
+        _, _, terminated, truncated, _ = env.step(np.zeros((3, 3), dtype=np.float32))
+        ends.append(truncated & ~terminated)
+    assert np.array(ends).nonzero()[0].tolist() == [4, 4, 4, 9, 9, 9]  # steps 5 and 10, every env
+    with pytest.raises(ValueError, match="episode_steps must be at least 1"):
+        tiny(episode_steps=0)

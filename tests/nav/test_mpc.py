@@ -52,6 +52,25 @@ def test_obstacle_ahead_left_is_passed_on_the_right() -> None:
     assert planner.choose(costs[None])[0, 1] < -0.1
 
 
+def test_regret_marks_a_command_that_runs_into_what_the_planner_avoids() -> None:
+    def scene(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        box = (np.abs(x - 1.3) < 0.2) & (np.abs(y - 0.3) < 0.35)
+        return np.where(box, int(Label.OBJECT), int(Label.WALKABLE))
+
+    planner = BevMPC()
+    obs = np.repeat(bev(scene), 3, axis=0)
+    args = (np.full(3, 0.9), np.repeat(HANDLER_BEHIND, 3, axis=0), np.zeros((3, 3)))
+    costs = planner.costs(obs, *args)
+    best = planner.candidates[costs[0].argmin()]
+    others = np.array([[0.0, 0.0, 0.0], best, [0.0, 0.5, 0.0]], dtype=np.float32)  # on, the best, left into it
+    actions, regret = planner.act_with_regret(obs, *args, others)
+    np.testing.assert_array_equal(actions, planner.act(obs, *args))
+    assert regret[0] > planner.cfg.contact_cost and regret[1] == pytest.approx(0.0, abs=1e-4)
+    assert regret[2] > regret[1] and (regret >= 0).all()
+    with pytest.raises(ValueError, match=r"extra_actions must be \(N=3, K, 3\)"):
+        planner.costs(obs, *args, others)
+
+
 def test_wall_across_the_way_slows_the_pair_down() -> None:
     wall = bev(lambda x, y: np.where(np.abs(x - 1.2) < 0.1, int(Label.WALL), int(Label.WALKABLE)))
     assert act(wall)[0] < -0.4

@@ -100,6 +100,9 @@ class TrainConfig:
     obstacle_count_range: tuple[int, int] = (0, 6)
     """Obstacles per generated training world (``WorldGenConfig.obstacle_count_range``); the
     held-out and validation episodes always use the generator's default (0-6)."""
+    episode_steps: int = 100
+    """Steps per generated training episode (``SimConfig.episode_steps``; 100 = 25 s). Fewer give
+    more distinct worlds per labelled frame; the held-out and validation episodes always run 100."""
     obs_size_px: int = 40
     """Side of the image the sim renders and the CNN sees during training (a divisor of 200).
     The exported policy takes the contract's 200 px and samples every (200 / size)-th pixel
@@ -193,7 +196,7 @@ class TrainConfig:
         if len(counts) != 2 or not 0 <= counts[0] <= counts[1]:
             raise ValueError(f"obstacle_count_range must be (low, high) with 0 <= low <= high, got {counts}")
         for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
-                     "num_threads", "checkpoint_interval_iters", "figure_interval_iters"):
+                     "num_threads", "checkpoint_interval_iters", "figure_interval_iters", "episode_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.init_encoder and self.init_from:
@@ -399,6 +402,16 @@ class ImitationConfig:
     40 px), at ~1.8x the cost of a round. Measured: ahead of the 40 px labels for the first 12 min
     of v7's recipe, behind after (86-87 % of validation episodes at 30 min; ``policies/README.md``)."""
 
+    regret_weight: float = 0.0
+    """Weight of a frame in the imitation loss: ``1 + regret_weight x min(regret, regret_cap)``,
+    where regret is how much more the BEV teacher's rollout of the student's own action (at the
+    time the frame was collected) costs than its cheapest command (``BevMPC.act_with_regret``):
+    the few states where the student's command would run into something count more than the many
+    where any sensible command does (0: every frame alike, plain DAgger)."""
+    regret_cap: float = 100.0
+    """Regret (cost units; one predicted contact step costs ``contact_cost`` = 100) beyond which a
+    frame weighs no more."""
+
     def __post_init__(self) -> None:
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "max_frames"):
             if getattr(self, name) < 1:
@@ -413,6 +426,12 @@ class ImitationConfig:
             raise ValueError(f"ImitationConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
         if self.teacher_obs_size_px < 0:
             raise ValueError(f"ImitationConfig.teacher_obs_size_px must be >= 0, got {self.teacher_obs_size_px}")
+        if self.regret_weight < 0 or self.regret_cap <= 0:
+            raise ValueError(f"ImitationConfig needs regret_weight >= 0 and regret_cap > 0, "
+                             f"got {self.regret_weight} and {self.regret_cap}")
+        if self.regret_weight > 0 and self.teacher != "bev_mpc":
+            raise ValueError(f"ImitationConfig.regret_weight needs the 'bev_mpc' teacher (it scores the student's "
+                             f"action with the teacher's rollouts), got teacher {self.teacher!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return json_ready(dataclasses.asdict(self))

@@ -27,6 +27,13 @@ the task (unless ``critic_weight`` is 0). rsl-rl's own
 ``Distillation`` needs its teacher to be a network over an observation group and keeps no data
 set between iterations; these teachers are planners.
 
+With ``regret_weight`` the BEV teacher also scores the student's own command in every visited
+state (``BevMPC.act_with_regret``: one more rollout among its 105) and the frame weighs
+``1 + regret_weight x min(regret, regret_cap)`` in the loss, so the few states where the student
+would run into something count more than the many where any sensible command does. Measured
+(session 11, ``policies/README.md``): at 0.05 the student learns faster (87.8 / 86.6 % of the
+validation episodes at round 50, where v7's run had 82.0 / 83.0 %) but plateaus no higher.
+
 With ``teacher_obs_size_px`` (200 for the 40 px student) the envs render at that size: the teacher
 labels from the fine image and the student sees and stores each block's centre pixel, what the
 exported network samples from the robot's 200 px BEV.
@@ -58,8 +65,8 @@ from milo.sim.rewards import SERIOUS_COLLISIONS
 
 
 class _Dataset:
-    """Aggregated (observation, teacher action, return) triples in a ring of ``cap`` frames: past
-    it the oldest frames are overwritten."""
+    """Aggregated (observation, teacher action, return, loss weight) frames in a ring of ``cap``
+    frames: past it the oldest frames are overwritten."""
 
     def __init__(self, cap: int) -> None:
         self.cap = cap
@@ -68,25 +75,27 @@ class _Dataset:
         self.obs: np.ndarray | None = None
         self.actions = np.empty((cap, 3), dtype=np.float32)
         self.returns = np.empty(cap, dtype=np.float32)
+        self.weights = np.empty(cap, dtype=np.float32)
 
-    def add(self, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray) -> None:
+    def add(self, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, weights: np.ndarray) -> None:
         if self.obs is None:
             self.obs = np.empty((self.cap, *obs.shape[1:]), dtype=obs.dtype)
         rows = (self._next + np.arange(len(obs))) % self.cap
-        self.obs[rows], self.actions[rows], self.returns[rows] = obs, actions, returns
+        self.obs[rows], self.actions[rows], self.returns[rows], self.weights[rows] = obs, actions, returns, weights
         self._next = int(rows[-1] + 1) % self.cap
         self.size = min(self.size + len(obs), self.cap)
 
     def sample(self, rng: np.random.Generator, batch: int,
-               mirror: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``batch`` random frames; with ``mirror`` a random half of them flipped left-right."""
+               mirror: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``batch`` random frames (observations, actions, returns, weights); with ``mirror`` a
+        random half of them flipped left-right."""
         assert self.obs is not None
         idx = rng.integers(0, self.size, batch)
         obs, actions = self.obs[idx], self.actions[idx]
         if mirror:
             flip = rng.random(batch) < 0.5
             obs[flip], actions[flip] = mirror_frames(obs[flip], actions[flip])
-        return obs, actions, self.returns[idx]
+        return obs, actions, self.returns[idx], self.weights[idx]
 
 
 def mirror_frames(obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,12 +172,16 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         labels = np.empty((steps, n, 3), dtype=np.float32)
         rewards = np.empty((steps, n), dtype=np.float32)
         dones = np.empty((steps, n), dtype=np.float32)
+        regrets = np.zeros((steps, n), dtype=np.float32)
         ended = free = 0
         for t in range(steps):
             frames[t] = obs
-            labels[t] = teacher.act(teacher_obs)
             with torch.no_grad():
                 student = actor(bev_observations(obs)).clamp(-1.0, 1.0).numpy()
+            if imitation.regret_weight > 0:
+                labels[t], regrets[t] = teacher.act_with_regret(teacher_obs, student)
+            else:
+                labels[t] = teacher.act(teacher_obs)
             use_expert = rng.random(n) < share
             by_student |= ~use_expert
             teacher_obs, reward, terminated, truncated, info = env.step(
@@ -187,7 +200,8 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         # a step-limit end is cut like a terminal one (its successor is the next episode's first
         # state): a small bias in the last ~1/(1 - gamma) steps of such episodes
         returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
-        data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1))
+        weights = 1.0 + imitation.regret_weight * np.minimum(regrets, imitation.regret_cap)
+        data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1), weights.reshape(-1))
         t1 = time.perf_counter()
         lr = cosine_lr(imitation, rnd)
         for group in optimizer.param_groups:
@@ -196,6 +210,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         row = {"round": rnd, "wall_s": wall_before + time.perf_counter() - started, "expert_share": share,
                "frames": data.size, "collect_s": collect_s,
                "fit_s": time.perf_counter() - t1, "lr": lr, "student_episodes": ended,
+               **_regret_figures(regrets if imitation.regret_weight > 0 else None),
                "student_collision_free": free / ended if ended else None, **losses}
         with history_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
@@ -211,6 +226,14 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
     return TrainResult(run_dir=run_dir, checkpoint=last, iterations=rnd + 1,
                        env_steps=(rnd + 1) * steps * n, wall_s=row["wall_s"],
                        final_metrics=row)
+
+
+def _regret_figures(regrets: np.ndarray | None) -> dict[str, float | None]:
+    """The round's mean student regret and the share of states above 50 (half a contact step);
+    None where the regret was not computed (``regret_weight`` 0)."""
+    if regrets is None:
+        return {"student_regret_mean": None, "student_regret_over_50": None}
+    return {"student_regret_mean": float(regrets.mean()), "student_regret_over_50": float((regrets > 50).mean())}
 
 
 def _teacher_stride(config: TrainConfig, imitation: ImitationConfig) -> int:
@@ -234,19 +257,24 @@ def _centre_pixels(stride: int) -> Callable[[np.ndarray], np.ndarray]:
 
 def _fit(actor: Any, critic: Any, optimizer: torch.optim.Optimizer, data: _Dataset, cfg: ImitationConfig,
          rng: np.random.Generator) -> dict[str, float | None]:
-    """``updates_per_round`` Adam steps on random mini-batches of the whole data set; with
-    ``critic_weight`` 0 the critic is left out (no forward pass: the actor's update alone)."""
+    """``updates_per_round`` Adam steps on random mini-batches of the whole data set, the actor's
+    squared errors weighted by the frames' weights (normalised to a mean of 1 per batch); with
+    ``critic_weight`` 0 the critic is left out (no forward pass: the actor's update alone).
+    ``actor_mse`` reports the unweighted error."""
     with_critic = cfg.critic_weight > 0
     actor.train()
     critic.train()
     a_sum = c_sum = 0.0
     for _ in range(cfg.updates_per_round):
-        obs, actions, returns = data.sample(rng, cfg.batch_size, cfg.mirror)
+        obs, actions, returns, weights = data.sample(rng, cfg.batch_size, cfg.mirror)
         batch = bev_observations(obs)
-        loss = a_loss = torch.nn.functional.mse_loss(actor(batch), torch.from_numpy(actions))
+        squared = ((actor(batch) - torch.from_numpy(actions)) ** 2).mean(dim=1)
+        w = torch.from_numpy(weights)
+        loss = (squared * w).sum() / w.sum()
+        a_loss = squared.mean().detach()
         if with_critic:
             c_loss = torch.nn.functional.mse_loss(critic(batch).squeeze(-1), torch.from_numpy(returns))
-            loss = a_loss + cfg.critic_weight * c_loss
+            loss = loss + cfg.critic_weight * c_loss
             c_sum += c_loss.item()
         optimizer.zero_grad()
         loss.backward()

@@ -129,7 +129,7 @@ def training_env(config: TrainConfig, env_seed: int, obs_size_px: int | None = N
 
     return make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
                         obs_size_px=obs_size_px or config.obs_size_px, rewards=training_rewards(config),
-                        terminate_on=training_terminations(config),
+                        terminate_on=training_terminations(config), episode_steps=config.episode_steps,
                         world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
                                              obstacle_count_range=config.obstacle_count_range))
 

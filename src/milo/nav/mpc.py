@@ -73,10 +73,11 @@ class RolloutConfig:
         return np.array(list(grid), dtype=np.float32)
 
     def command_costs(self, candidates: np.ndarray, prev_actions: np.ndarray) -> np.ndarray:
-        """(N, C) cost of the commands themselves: slowing, turning, changing from ``prev_actions`` (N, 3)."""
-        turning = candidates[:, 1] ** 2 + candidates[:, 2] ** 2
-        own = self.slow_cost * np.abs(candidates[:, 0]) + self.turn_cost * turning
-        return own + self.change_cost * ((candidates[None] - prev_actions[:, None]) ** 2).sum(axis=-1)
+        """(N, C) cost of the commands themselves, (C, 3) shared or (N, C, 3) per env: slowing,
+        turning, changing from ``prev_actions`` (N, 3)."""
+        turning = candidates[..., 1] ** 2 + candidates[..., 2] ** 2
+        own = self.slow_cost * np.abs(candidates[..., 0]) + self.turn_cost * turning
+        return own + self.change_cost * ((candidates - prev_actions[:, None]) ** 2).sum(axis=-1)
 
     def weights(self) -> np.ndarray:
         """(H,) discount weight of every rollout step."""
@@ -143,16 +144,23 @@ class BevMPC:
         self._handler_radius_m = geometry.handler_radius_m
 
     def costs(self, obs: np.ndarray, speed_mps: np.ndarray, handler_body_m: np.ndarray,
-              prev_actions: np.ndarray) -> np.ndarray:
+              prev_actions: np.ndarray, extra_actions: np.ndarray | None = None) -> np.ndarray:
         """(N, C) cost of every candidate from BEV stacks (N, 9, S, S) uint8, walking speeds (N,),
-        handler positions in the body frame (N, 2) and the previous actions (N, 3)."""
+        handler positions in the body frame (N, 2) and the previous actions (N, 3); with
+        ``extra_actions`` (N, K, 3) also those commands' costs, in K more columns (scored by the
+        same rollouts, e.g. a student's action for ``regret``)."""
         obs = np.asarray(obs)
         if obs.ndim != 4 or obs.shape[1] != 3 * FRAME_STACK or obs.shape[2] != obs.shape[3] or obs.dtype != np.uint8:
             raise ValueError(f"obs must be (N, {3 * FRAME_STACK}, S, S) uint8 BEV stacks, got {obs.shape} {obs.dtype}")
         import cv2  # lazily: the CLI builds its flags from these configs
 
-        cfg, cands = self.cfg, self.candidates
-        n, size = len(obs), obs.shape[-1]
+        cfg, n, size = self.cfg, len(obs), obs.shape[-1]
+        cands = np.broadcast_to(self.candidates, (n, *self.candidates.shape))
+        if extra_actions is not None:
+            extra = np.asarray(extra_actions, dtype=np.float32)
+            if extra.ndim != 3 or extra.shape[0] != n or extra.shape[2] != 3:
+                raise ValueError(f"extra_actions must be (N={n}, K, 3) actions, got {extra.shape}")
+            cands = np.concatenate([cands, extra], axis=1)
         res = metres_per_px(cfg.viewport_m, size)
         labels = decode(np.moveaxis(obs[:, -3:], 1, -1))  # the newest frame
         occupied = np.isin(labels, (Label.WALL, Label.OBJECT, Label.PEDESTRIAN))
@@ -160,7 +168,7 @@ class BevMPC:
                            if o.any() else np.full(o.shape, np.inf, np.float32) for o in occupied])
         offroad = labels == Label.OFFROAD
 
-        twist = action_to_twist(np.broadcast_to(cands, (n, len(cands), 3)), speed_mps, self.limits)
+        twist = action_to_twist(cands, speed_mps, self.limits)
         poses = candidate_poses(np.zeros((n, 3)), twist, cfg)  # body frame of the current pose
         cos, sin = np.cos(poses[..., 2]), np.sin(poses[..., 2])
         env = np.arange(n)[:, None, None]
@@ -195,6 +203,16 @@ class BevMPC:
         """(N, 3) float32 actions in [-1, 1]; arguments as in ``costs``."""
         return self.choose(self.costs(obs, speed_mps, handler_body_m, prev_actions))
 
+    def act_with_regret(self, obs: np.ndarray, speed_mps: np.ndarray, handler_body_m: np.ndarray,
+                        prev_actions: np.ndarray, other_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The actions of ``act`` (N, 3) and the regret (N,) of ``other_actions`` (N, 3): how much more
+        their rollout costs than the cheapest candidate's (>= 0). It marks the states where
+        another driver's command (a student's) would be costly, e.g. a contact it would not foresee."""
+        costs = self.costs(obs, speed_mps, handler_body_m, prev_actions, np.asarray(other_actions)[:, None])
+        own = costs[:, :-1]
+        regret = np.maximum(costs[:, -1] - own.min(axis=1), 0.0)
+        return self.choose(own), regret.astype(np.float32)
+
 
 class SimBevMPC:
     """``BevMPC`` driving a ``BatchedGuideDogEnv``: the env gives what the robot would measure
@@ -214,6 +232,13 @@ class SimBevMPC:
             raise RuntimeError("SimBevMPC has no env: pass one or call attach(env) first")
         env = self.env
         return self.planner.act(obs, env.speed_mps, env.handler_body, env.prev_actions)
+
+    def act_with_regret(self, obs: np.ndarray, other_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``act``'s actions and the regret of ``other_actions`` (``BevMPC.act_with_regret``)."""
+        if self.env is None:
+            raise RuntimeError("SimBevMPC has no env: pass one or call attach(env) first")
+        env = self.env
+        return self.planner.act_with_regret(obs, env.speed_mps, env.handler_body, env.prev_actions, other_actions)
 
     def reset(self) -> None:
         """Stateless (the previous action is the env's)."""
