@@ -407,7 +407,9 @@ class ImitationConfig:
     where regret is how much more the BEV teacher's rollout of the student's own action (at the
     time the frame was collected) costs than its cheapest command (``BevMPC.act_with_regret``):
     the few states where the student's command would run into something count more than the many
-    where any sensible command does (0: every frame alike, plain DAgger)."""
+    where any sensible command does (0: every frame alike, plain DAgger). Measured (session 11):
+    0.05 on v7's recipe learned faster (validation 87.8 / 86.6 % at round 50 against 82.0 / 83.0 %)
+    and plateaued no higher; with a wider-berth teacher (clearance 0.4 m, cost 4) it is v8's recipe."""
     regret_cap: float = 100.0
     """Regret (cost units; one predicted contact step costs ``contact_cost`` = 100) beyond which a
     frame weighs no more."""

@@ -228,17 +228,17 @@ class SimBevMPC:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """(N, 3) actions for the env's BEV stacks ``obs``, from its speeds, handle offsets and last actions."""
-        if self.env is None:
-            raise RuntimeError("SimBevMPC has no env: pass one or call attach(env) first")
-        env = self.env
-        return self.planner.act(obs, env.speed_mps, env.handler_body, env.prev_actions)
+        return self.planner.act(obs, *self._measured())
 
     def act_with_regret(self, obs: np.ndarray, other_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``act``'s actions and the regret of ``other_actions`` (``BevMPC.act_with_regret``)."""
+        return self.planner.act_with_regret(obs, *self._measured(), other_actions)
+
+    def _measured(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The env's speed requests, handle offsets and previous commands."""
         if self.env is None:
             raise RuntimeError("SimBevMPC has no env: pass one or call attach(env) first")
-        env = self.env
-        return self.planner.act_with_regret(obs, env.speed_mps, env.handler_body, env.prev_actions, other_actions)
+        return self.env.speed_mps, self.env.handler_body, self.env.prev_actions
 
     def reset(self) -> None:
         """Stateless (the previous action is the env's)."""
