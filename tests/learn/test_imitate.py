@@ -199,6 +199,7 @@ def test_regret_weights_pull_the_fit_towards_the_heavy_frames() -> None:
     """Two labels for one and the same frame: the plain fit lands between them, the weighted fit
     (5 : 1) on the heavy one's side, towards the weighted mean (5 x 0.5 - 0.5) / 6 = 0.33."""
     from milo.learn.imitate import _fit
+    from milo.learn.rsl_env import bev_observations
     from milo.learn.train import actor_model
 
     torch.manual_seed(0)
@@ -213,8 +214,6 @@ def test_regret_weights_pull_the_fit_towards_the_heavy_frames() -> None:
         cfg = ImitationConfig(updates_per_round=300, batch_size=8, critic_weight=0.0)
         row = _fit(actor, actor, torch.optim.Adam(actor.parameters(), lr=3e-3), data, cfg, np.random.default_rng(0))
         with torch.no_grad():
-            from milo.learn.rsl_env import bev_observations
-
             fitted.append(float(actor(bev_observations(obs[:1]))[0, 0]))
         assert row["actor_mse"] > 0.05  # unweighted, over 3 dims: 0.25 / 3 at the plain fit's 0
     assert abs(fitted[0]) < 0.1

@@ -172,13 +172,14 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         labels = np.empty((steps, n, 3), dtype=np.float32)
         rewards = np.empty((steps, n), dtype=np.float32)
         dones = np.empty((steps, n), dtype=np.float32)
-        regrets = np.zeros((steps, n), dtype=np.float32)
+        # None: plain DAgger; else the teacher also scores the student's command in every state
+        regrets = np.zeros((steps, n), dtype=np.float32) if imitation.regret_weight > 0 else None
         ended = free = 0
         for t in range(steps):
             frames[t] = obs
             with torch.no_grad():
                 student = actor(bev_observations(obs)).clamp(-1.0, 1.0).numpy()
-            if imitation.regret_weight > 0:
+            if regrets is not None:
                 labels[t], regrets[t] = teacher.act_with_regret(teacher_obs, student)
             else:
                 labels[t] = teacher.act(teacher_obs)
@@ -200,7 +201,8 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         # a step-limit end is cut like a terminal one (its successor is the next episode's first
         # state): a small bias in the last ~1/(1 - gamma) steps of such episodes
         returns = discounted_returns(rewards, dones, bootstrap, config.gamma)
-        weights = 1.0 + imitation.regret_weight * np.minimum(regrets, imitation.regret_cap)
+        weights = (np.ones((steps, n), dtype=np.float32) if regrets is None
+                   else 1.0 + imitation.regret_weight * np.minimum(regrets, imitation.regret_cap))
         data.add(frames.reshape(-1, *obs.shape[1:]), labels.reshape(-1, 3), returns.reshape(-1), weights.reshape(-1))
         t1 = time.perf_counter()
         lr = cosine_lr(imitation, rnd)
@@ -210,7 +212,7 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         row = {"round": rnd, "wall_s": wall_before + time.perf_counter() - started, "expert_share": share,
                "frames": data.size, "collect_s": collect_s,
                "fit_s": time.perf_counter() - t1, "lr": lr, "student_episodes": ended,
-               **_regret_figures(regrets if imitation.regret_weight > 0 else None),
+               **_regret_figures(regrets),
                "student_collision_free": free / ended if ended else None, **losses}
         with history_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
