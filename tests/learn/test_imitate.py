@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -127,8 +128,10 @@ def test_time_budget_and_pretrained_encoder_count_in_the_runs_wall_time(tmp_path
 
     enc = pretrain_encoder(tiny(), EncoderPretrainConfig(num_envs=2, steps_per_env=4, heldout_envs=2, updates=2,
                                                           batch_size=4), tmp_path / "enc.pt", progress=False)
-    result = imitate(tiny(num_envs=2, init_encoder=str(enc.path), time_budget_s=1e-3), TINY_IMITATION,
-                     tmp_path / "run", progress=False)
+    annealed = dataclasses.replace(TINY_IMITATION, final_lr_ratio=0.5)
+    with pytest.warns(UserWarning, match=r"after 1 of 3 rounds, with the learning rate at 1.00 of its start"):
+        result = imitate(tiny(num_envs=2, init_encoder=str(enc.path), time_budget_s=1e-3), annealed,
+                         tmp_path / "run", progress=False)
     assert result.iterations == 1 and sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_0.pt"]
     row = json.loads((tmp_path / "run" / "imitation.jsonl").read_text())
     assert row["wall_s"] >= enc.wall_s and result.wall_s == row["wall_s"]
@@ -235,7 +238,10 @@ def test_learning_rate_falls_on_a_cosine_and_is_logged(tmp_path: Path) -> None:
                           mirror=True)
     assert [cosine_lr(cfg, r) for r in range(3)] == pytest.approx([1e-3, 5.5e-4, 1e-4])
     assert cosine_lr(ImitationConfig(), 30) == ImitationConfig().learning_rate  # ratio 1: constant
-    imitate(tiny(num_envs=2), cfg, tmp_path / "r", progress=False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        imitate(tiny(num_envs=2), cfg, tmp_path / "r", progress=False)
+    assert not [w for w in caught if "time budget" in str(w.message)]  # all rounds ran: nothing to warn of
     rows = [json.loads(line) for line in (tmp_path / "r" / "imitation.jsonl").read_text().splitlines()]
     assert [r["lr"] for r in rows] == pytest.approx([1e-3, 5.5e-4, 1e-4])
 

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -223,6 +224,11 @@ def imitate(config: TrainConfig, imitation: ImitationConfig, run_dir: str | Path
         if config.time_budget_s and row["wall_s"] >= config.time_budget_s:
             break
     bar.close()
+    if rnd + 1 < imitation.rounds and imitation.final_lr_ratio < 1.0:
+        warnings.warn(f"the time budget ({config.time_budget_s:.0f} s) ended the run after {rnd + 1} of "
+                      f"{imitation.rounds} rounds, with the learning rate at {lr / imitation.learning_rate:.2f} of "
+                      f"its start instead of final_lr_ratio {imitation.final_lr_ratio}: set rounds to about what "
+                      f"the budget fits (imitation.jsonl logs wall_s per round)", stacklevel=2)
     last = latest_checkpoint(run_dir)
     assert last is not None
     return TrainResult(run_dir=run_dir, checkpoint=last, iterations=rnd + 1,
