@@ -311,3 +311,28 @@ def test_quality_curve_of_an_imitation_run(imitation_run: Path, tmp_path: Path,
     steps = TINY_IMITATION.steps_per_round * 3  # rounds x steps per round x 3 envs
     assert [r["env_steps"] for r in rows] == [steps, 2 * steps, 3 * steps]
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_validate_names_the_best_checkpoint_on_the_validation_seeds(imitation_run: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from milo.cli import main
+    from milo.learn.curve import CoarseActor, validate
+    from milo.learn.evaluate import HELDOUT_SEED, VALIDATION_SEEDS, evaluate
+    from milo.learn.train import policy_from_checkpoint
+
+    ckpts = [str(imitation_run / f"model_{r}.pt") for r in (0, 2)]
+    assert main(["train", "--validate", *ckpts, "--eval-episodes", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = out["checkpoints"]
+    assert [r["checkpoint"] for r in rows] == ckpts
+    for r in rows:
+        assert set(r["per_seed"]) == {str(s) for s in VALIDATION_SEEDS} and r["episodes"] == 2 * len(VALIDATION_SEEDS)
+        assert r["success_rate"] == pytest.approx(np.mean([v["success_rate"] for v in r["per_seed"].values()]))
+    assert out["best"] == max(rows, key=lambda r: r["success_rate"])["checkpoint"]
+    policy, config, _ = policy_from_checkpoint(ckpts[1])
+    direct = evaluate(CoarseActor(policy), num_episodes=2, seed=VALIDATION_SEEDS[0], obs_size_px=config.obs_size_px)
+    assert rows[1]["per_seed"][str(VALIDATION_SEEDS[0])]["mean_forward_mps"] == pytest.approx(direct.mean_forward_mps)
+    with pytest.raises(ValueError, match="held-out seed"):
+        validate([Path(ckpts[0])], num_episodes=1, seeds=(HELDOUT_SEED,))
+    assert main(["train", "--validate", str(imitation_run / "model_9.pt")]) == 2
+    assert "model_9.pt" in capsys.readouterr().err

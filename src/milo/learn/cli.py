@@ -106,6 +106,8 @@ def _run(args: argparse.Namespace) -> int:
             return _quality_curve(run_dir, args)
         if args.eval_only is not None:
             return _eval_only(args)
+        if args.validate:
+            return _validate(args)
         overrides = _overrides(args)
         if args.pretrain_encoder:
             from milo.learn.config import EncoderPretrainConfig
@@ -173,6 +175,15 @@ def _eval_only(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    from milo.learn.curve import validate
+
+    rows = validate(args.validate, num_episodes=args.eval_episodes or 500)
+    best = max(rows, key=lambda r: r["success_rate"])
+    print(json.dumps({"best": best["checkpoint"], "checkpoints": rows}, indent=1))
+    return 0
+
+
 def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
     from milo.learn.curve import plot_quality_curve, quality_curve
 
@@ -201,6 +212,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
                         "with pedestrians giving way and walking blind; 'expert': the privileged planner, "
                         "'mpc': the BEV planner (milo.nav.mpc)")
+    p.add_argument("--validate", type=Path, nargs="+", default=None, metavar="CHECKPOINT",
+                   help="no training: evaluate CHECKPOINTs on --eval-episodes (default 500) episodes of each of the "
+                        "4 validation seeds at the training resolution and name the best (choose a run's checkpoint "
+                        "on these, report the held-out figure of --eval-only)")
     p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
                    help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
     p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from milo.learn.evaluate import HELDOUT_SEED, evaluate
+from milo.learn.evaluate import HELDOUT_SEED, VALIDATION_SEEDS, evaluate
 from milo.learn.network import BevPolicy
 from milo.learn.train import CHECKPOINT_RE, checkpoint_config, checkpoints, policy_from_checkpoint
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
@@ -74,6 +74,27 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
     tmp = run_dir / "quality_curve.json.tmp"
     tmp.write_text(json.dumps(rows, indent=2) + "\n")
     os.replace(tmp, run_dir / "quality_curve.json")
+    return rows
+
+
+def validate(paths: list[Path], *, num_episodes: int = 500,
+             seeds: tuple[int, ...] = VALIDATION_SEEDS) -> list[dict[str, Any]]:
+    """Collision-free share and speed of every checkpoint on ``num_episodes`` validation episodes
+    per seed at the training resolution, per seed and pooled (``success_rate``): what a run's
+    checkpoint is chosen on, never the held-out episodes."""
+    if HELDOUT_SEED in seeds:
+        raise ValueError(f"validation seeds {seeds} include the held-out seed {HELDOUT_SEED}")
+    rows = []
+    for path in paths:
+        policy, config, infos = policy_from_checkpoint(path)
+        per_seed = [evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
+                             viewport_m=config.viewport_m) for seed in seeds]
+        rows.append({"checkpoint": str(path), "wall_s": infos.get("wall_s"),
+                     "success_rate": float(np.mean([r.success_rate for r in per_seed])),
+                     "mean_forward_mps": float(np.mean([r.mean_forward_mps for r in per_seed])),
+                     "episodes": num_episodes * len(seeds),
+                     "per_seed": {str(r.seed): {"success_rate": r.success_rate, "mean_forward_mps": r.mean_forward_mps}
+                                  for r in per_seed}})
     return rows
 
 

@@ -24,6 +24,11 @@ HELDOUT_SEED = 1_000_003
 """Root seed of the held-out worlds; training seeds envs with the run's ``seed`` (small
 integers), and ``numpy.random.SeedSequence`` gives unrelated streams for different roots."""
 
+VALIDATION_SEEDS: tuple[int, ...] = (2_000_003, 3_000_003, 4_000_003, 5_000_003)
+"""Root seeds of the validation worlds that checkpoints are chosen on (``milo train --validate``),
+so that the held-out figure of the chosen one stays unbiased. Four sets of 500: at ~88 % one set's
+standard error is ~1.5 points and the four sets of one policy spread over up to 5 points."""
+
 
 class Actor(Protocol):
     """What evaluation needs of a policy (``milo.nav.policy.Policy`` is one). An actor with an
