@@ -178,7 +178,7 @@ def _eval_only(args: argparse.Namespace) -> int:
 def _validate(args: argparse.Namespace) -> int:
     from milo.learn.curve import validate
 
-    rows = validate(args.validate, num_episodes=args.eval_episodes or 500)
+    rows = validate(args.validate, num_episodes=args.eval_episodes or 500, progress=not args.no_progress)
     best = max(rows, key=lambda r: r["success_rate"])
     print(json.dumps({"best": best["checkpoint"], "checkpoints": rows}, indent=1))
     return 0
@@ -187,7 +187,8 @@ def _validate(args: argparse.Namespace) -> int:
 def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
     from milo.learn.curve import plot_quality_curve, quality_curve
 
-    rows = quality_curve(run_dir, num_episodes=args.curve_episodes, every=args.curve_every)
+    rows = quality_curve(run_dir, num_episodes=args.curve_episodes, every=args.curve_every,
+                         progress=not args.no_progress)
     log = run_dir / "metrics.jsonl" if (run_dir / "metrics.jsonl").is_file() else run_dir / "imitation.jsonl"
     history = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
     plot_quality_curve(rows, history, args.quality_curve, title=run_dir.name)

@@ -379,7 +379,8 @@ class ImitationConfig:
     final_lr_ratio`` in the last of ``rounds`` (1: constant). Set ``rounds`` to what the time budget
     fits: v8's run asked for 420 rounds, was stopped by its budget after 101 and so ran at 0.88-1.0 of
     the rate throughout; the same recipe with 105 rounds, the cosine run to its end, validated 88.7 %
-    against v8's 86.9 % (2,000 episodes, session 12; ``imitate`` warns when the budget cuts it short)."""
+    against v8's 86.9 % and with 180 rounds (v9) 89.25 % (2,000 episodes; ``imitate`` warns when the
+    budget cuts it short)."""
     mirror: bool = False
     """Train on every sampled frame or its left-right mirror (half of each batch, columns flipped,
     lateral and yaw labels negated): the task is mirror-symmetric (the handler walks on either

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from milo.learn.evaluate import HELDOUT_SEED, VALIDATION_SEEDS, evaluate
 from milo.learn.network import BevPolicy
@@ -53,7 +54,7 @@ def run_checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
 
 
 def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 4,
-                  seed: int = HELDOUT_SEED) -> list[dict[str, Any]]:
+                  seed: int = HELDOUT_SEED, progress: bool = False) -> list[dict[str, Any]]:
     """Evaluate every ``every``-th checkpoint (and the last) of ``run_dir`` and of the runs it
     started from (``TrainConfig.init_from``, followed back); rows with wall time, env steps,
     success rate, forward speed and the 8 collision rates, also written to
@@ -64,7 +65,7 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
         raise FileNotFoundError(f"{run_dir}: no checkpoints to evaluate")
     picked = found[::every] + ([found[-1]] if (len(found) - 1) % every else [])
     rows = []
-    for it, path in picked:
+    for it, path in tqdm(picked, desc="quality curve", unit="checkpoint", disable=not progress):
         policy, config, infos = policy_from_checkpoint(path)
         result = evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
                           viewport_m=config.viewport_m)
@@ -77,24 +78,29 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
     return rows
 
 
-def validate(paths: list[Path], *, num_episodes: int = 500,
-             seeds: tuple[int, ...] = VALIDATION_SEEDS) -> list[dict[str, Any]]:
+def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ...] = VALIDATION_SEEDS,
+             progress: bool = False) -> list[dict[str, Any]]:
     """Collision-free share and speed of every checkpoint on ``num_episodes`` validation episodes
     per seed at the training resolution, per seed and pooled (``success_rate``): what a run's
     checkpoint is chosen on, never the held-out episodes."""
     if HELDOUT_SEED in seeds:
         raise ValueError(f"validation seeds {seeds} include the held-out seed {HELDOUT_SEED}")
     rows = []
+    bar = tqdm(total=len(paths) * len(seeds) * num_episodes, desc="validate", unit="ep", disable=not progress)
     for path in paths:
         policy, config, infos = policy_from_checkpoint(path)
-        per_seed = [evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
-                             viewport_m=config.viewport_m) for seed in seeds]
+        per_seed = []
+        for seed in seeds:
+            per_seed.append(evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed,
+                                     obs_size_px=config.obs_size_px, viewport_m=config.viewport_m))
+            bar.update(num_episodes)
         rows.append({"checkpoint": str(path), "wall_s": infos.get("wall_s"),
                      "success_rate": float(np.mean([r.success_rate for r in per_seed])),
                      "mean_forward_mps": float(np.mean([r.mean_forward_mps for r in per_seed])),
                      "episodes": num_episodes * len(seeds),
                      "per_seed": {str(r.seed): {"success_rate": r.success_rate, "mean_forward_mps": r.mean_forward_mps}
                                   for r in per_seed}})
+    bar.close()
     return rows
 
 
