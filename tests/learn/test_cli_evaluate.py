@@ -74,3 +74,14 @@ def test_cli_eval_only_mpc_runs_the_bev_planner(capsys: pytest.CaptureFixture) -
     out = json.loads(capsys.readouterr().out)
     assert out["policy"] == "mpc" and out["blind_pedestrians"]["episodes"] == 2
     assert out["give_way"]["mean_forward_mps"] < 0.9
+
+
+def test_cli_eval_only_mpc_takes_the_teacher_flags(capsys: pytest.CaptureFixture) -> None:
+    from milo.nav.mpc import BevMPCConfig, SimBevMPC
+
+    flags = ["--imitation-mpc-clearance-m", "0.6", "--imitation-mpc-clearance-cost", "8"]
+    assert main(["train", "--eval-only", "mpc", "--eval-episodes", "2", *flags]) == 0
+    got = json.loads(capsys.readouterr().out)["give_way"]["mean_forward_mps"]
+    wide = evaluate(SimBevMPC(config=BevMPCConfig(clearance_m=0.6, clearance_cost=8.0)), num_episodes=2)
+    default = evaluate(SimBevMPC(), num_episodes=2)
+    assert got == pytest.approx(wide.mean_forward_mps) and got != pytest.approx(default.mean_forward_mps)

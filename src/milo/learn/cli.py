@@ -164,7 +164,7 @@ def _eval_only(args: argparse.Namespace) -> int:
     elif str(args.eval_only) == "mpc":
         from milo.nav.mpc import SimBevMPC
 
-        policy = SimBevMPC()
+        policy = SimBevMPC(config=_imitation_config(args).mpc)
     else:
         policy = load_policy(args.eval_only)
     n = args.eval_episodes or 500
@@ -212,7 +212,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
                    help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
                         "with pedestrians giving way and walking blind; 'expert': the privileged planner, "
-                        "'mpc': the BEV planner (milo.nav.mpc)")
+                        "'mpc': the BEV planner (milo.nav.mpc) as the --imitation-mpc-* flags set it")
     p.add_argument("--validate", type=Path, nargs="+", default=None, metavar="CHECKPOINT",
                    help="no training: evaluate CHECKPOINTs on --eval-episodes (default 500) episodes of each of the "
                         "4 validation seeds at the training resolution and name the best (choose a run's checkpoint "
