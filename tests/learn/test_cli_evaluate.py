@@ -44,6 +44,16 @@ def test_evaluate_is_deterministic_for_a_seed() -> None:
     assert np.isclose(a.mean_forward_mps, 0.9)
 
 
+def test_failed_episodes_name_the_same_worlds_in_a_longer_evaluation() -> None:
+    # fixed order: with 5 env slots the first 5 episodes are every slot's first, in both runs
+    short = evaluate(ZeroPolicy(), num_episodes=5, num_envs=5, obs_size_px=20, seed=3)
+    long = evaluate(ZeroPolicy(), num_episodes=15, num_envs=5, obs_size_px=20, seed=3)
+    for r in (short, long):
+        assert len(r.failed_episodes) == round((1 - r.success_rate) * r.episodes)
+        assert list(r.failed_episodes) == sorted(set(r.failed_episodes)) and max(r.failed_episodes) < r.episodes
+    assert long.failed_episodes and short.failed_episodes == tuple(i for i in long.failed_episodes if i < 5)
+
+
 def test_blind_pedestrians_are_the_harder_variant() -> None:
     give_way = evaluate(ZeroPolicy(), num_episodes=40, num_envs=20, obs_size_px=20, seed=11)
     blind = evaluate(ZeroPolicy(), num_episodes=40, num_envs=20, obs_size_px=20, seed=11, pedestrians_give_way=False)

@@ -58,6 +58,10 @@ class EvalResult:
     seed: int
     obs_size_px: int
     pedestrians_give_way: bool = True
+    failed_episodes: tuple[int, ...] = ()
+    """Indices, in the fixed episode order, of the episodes with such a collision: the same index
+    is the same world for every actor evaluated with this seed and ``num_envs``, so two controllers
+    can be compared episode by episode (which failures they share)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -114,6 +118,7 @@ def evaluate(
         seed=seed,
         obs_size_px=obs_size_px,
         pedestrians_give_way=pedestrians_give_way,
+        failed_episodes=tuple(int(i) for i in np.flatnonzero(serious)),
     )
 
 
