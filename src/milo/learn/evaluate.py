@@ -59,9 +59,10 @@ class EvalResult:
     obs_size_px: int
     pedestrians_give_way: bool = True
     failed_episodes: tuple[int, ...] = ()
-    """Indices, in the fixed episode order, of the episodes with such a collision: the same index
-    is the same world for every actor evaluated with this seed and ``num_envs``, so two controllers
-    can be compared episode by episode (which failures they share)."""
+    """Indices, in the fixed episode order, of the episodes with a wall, obstacle or pedestrian
+    collision (those ``success_rate`` counts against): the same index is the same world for every
+    actor evaluated with this seed and ``num_envs``, so two controllers can be compared episode by
+    episode (which failures they share)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
