@@ -129,3 +129,23 @@ def integrate_twist(pose: np.ndarray, twist: np.ndarray, dt_s: float) -> np.ndar
     out[..., 1] = pose[..., 1] + (s * twist[..., 0] + c * twist[..., 1]) * dt_s
     out[..., 2] = wrap_angle(pose[..., 2] + twist[..., 2] * dt_s)
     return out
+
+
+def distance_to_occupied_px(occupied: np.ndarray) -> np.ndarray:
+    """(H, W) float32 Euclidean distance, in pixels, from every pixel centre to the nearest
+    ``occupied`` (H, W) pixel's centre; 0 on occupied pixels, inf everywhere if none is.
+
+    OpenCV's exact transform (``DIST_MASK_PRECISE``) returns values that differ in their last bits
+    from one call to the next on the same image, which made planner rollouts, and so a seeded
+    evaluation, irreproducible. Squared distances between pixel centres are integers, so rounding
+    the square restores the exact value, the same on every call.
+    """
+    import cv2  # lazily: geometry is imported by code that draws nothing
+
+    occupied = np.asarray(occupied, dtype=bool)
+    if occupied.ndim != 2:
+        raise ValueError(f"occupied must be an (H, W) mask, got shape {occupied.shape}")
+    if not occupied.any():
+        return np.full(occupied.shape, np.inf, dtype=np.float32)
+    dt = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.sqrt(np.rint(np.square(dt, dtype=np.float64))).astype(np.float32)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from milo.geometry import LIMITS, action_to_twist
+from milo.geometry import LIMITS, action_to_twist, distance_to_occupied_px
 from milo.learn.evaluate import ZeroPolicy, evaluate
 from milo.nav.mpc import BevMPC, BevMPCConfig, SimBevMPC, candidate_poses
 from milo.sim.env import make_vec_env
@@ -137,3 +137,26 @@ def test_in_the_simulator_it_keeps_far_more_episodes_free_of_contacts_than_walki
     mpc, straight = evaluate(SimBevMPC(), **kw), evaluate(ZeroPolicy(), **kw)
     assert mpc.success_rate >= straight.success_rate + 0.3
     assert mpc.mean_forward_mps > 0.6
+
+
+def test_distance_to_occupied_is_the_exact_euclidean_distance() -> None:
+    rng = np.random.default_rng(5)
+    occupied = rng.random((23, 31)) < 0.03
+    rows, cols = np.mgrid[0:23, 0:31]
+    hits = np.argwhere(occupied)
+    brute = np.sqrt(((rows[..., None] - hits[:, 0]) ** 2 + (cols[..., None] - hits[:, 1]) ** 2).min(axis=-1))
+    assert np.array_equal(distance_to_occupied_px(occupied), brute.astype(np.float32))
+    assert np.isinf(distance_to_occupied_px(np.zeros((4, 4), bool))).all()
+    with pytest.raises(ValueError, match="mask"):
+        distance_to_occupied_px(np.zeros((2, 4, 4), bool))
+
+
+def test_the_same_bevs_give_bit_identical_costs_on_every_call() -> None:
+    # a seeded evaluation of the planner (and the imitation labels it gives) must repeat exactly;
+    # OpenCV's exact distance transform alone varied in its last bits from call to call
+    env = make_vec_env(50, seed=4_000_003, obs_size_px=SIZE)
+    obs, _ = env.reset()
+    planner = BevMPC(BevMPCConfig(clearance_m=0.4, clearance_cost=4.0))  # the imitation teacher
+    costs = [planner.costs(obs, env.speed_mps, env.handler_body, env.prev_actions) for _ in range(5)]
+    for c in costs[1:]:
+        assert np.array_equal(c, costs[0])

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from milo.geometry import GO2, RobotGeometry, body_to_world, world_to_body
+from milo.geometry import GO2, RobotGeometry, body_to_world, distance_to_occupied_px, world_to_body
 from milo.nav.safety import footprint_distance
 from milo.sim.kernels import GROUND_GAP
 from milo.spec import Label
@@ -88,9 +87,8 @@ class SceneGeometry:
         self.walkable = (grid == Label.WALKABLE) | (grid == GROUND_GAP)
         wall = grid == Label.WALL
         # distance from each cell centre to the nearest wall cell's edge
-        dt = cv2.distanceTransform((~wall).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        self.wall_dist_m = np.where(wall, 0.0, np.maximum(dt * self.res_m - 0.5 * self.res_m, 0.0)) \
-            if wall.any() else np.full(grid.shape, np.inf)
+        dt = distance_to_occupied_px(wall)
+        self.wall_dist_m = np.where(wall, 0.0, np.maximum(dt * self.res_m - 0.5 * self.res_m, 0.0))
         k = self.lidar.wall_stride_cells
         rows, cols = np.nonzero(wall[::k, ::k])
         self.wall_xy = self.origin + (np.stack([cols, rows], axis=1) * k + 0.5) * self.res_m

@@ -28,7 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from milo.geometry import GO2, LIMITS, RobotGeometry, VelocityLimits, action_to_twist, integrate_twist
+from milo.geometry import (
+    GO2,
+    LIMITS,
+    RobotGeometry,
+    VelocityLimits,
+    action_to_twist,
+    distance_to_occupied_px,
+    integrate_twist,
+)
 from milo.rates import RATES
 from milo.spec import DEFAULT_VIEWPORT_M, FRAME_STACK, Label, body_to_pixel, check_viewport, decode, metres_per_px
 
@@ -152,8 +160,6 @@ class BevMPC:
         obs = np.asarray(obs)
         if obs.ndim != 4 or obs.shape[1] != 3 * FRAME_STACK or obs.shape[2] != obs.shape[3] or obs.dtype != np.uint8:
             raise ValueError(f"obs must be (N, {3 * FRAME_STACK}, S, S) uint8 BEV stacks, got {obs.shape} {obs.dtype}")
-        import cv2  # lazily: the CLI builds its flags from these configs
-
         cfg, n, size = self.cfg, len(obs), obs.shape[-1]
         cands = np.broadcast_to(self.candidates, (n, *self.candidates.shape))
         if extra_actions is not None:
@@ -164,8 +170,7 @@ class BevMPC:
         res = metres_per_px(cfg.viewport_m, size)
         labels = decode(np.moveaxis(obs[:, -3:], 1, -1))  # the newest frame
         occupied = np.isin(labels, (Label.WALL, Label.OBJECT, Label.PEDESTRIAN))
-        free_m = np.stack([cv2.distanceTransform((~o).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * res
-                           if o.any() else np.full(o.shape, np.inf, np.float32) for o in occupied])
+        free_m = np.stack([distance_to_occupied_px(o) * res for o in occupied])
         offroad = labels == Label.OFFROAD
 
         twist = action_to_twist(cands, speed_mps, self.limits)
