@@ -12,7 +12,7 @@ import torch
 
 from milo.learn.network import load_onnx
 from milo.learn.train import latest_checkpoint, policy_from_checkpoint
-from milo.nav.policy import METADATA_FILE, PolicyFileError, load_policy
+from milo.nav.policy import METADATA_FILE, POLICY_ENV_VAR, PolicyFileError, find_default_policy, load_policy
 from milo.sim import make_vec_env
 
 from .conftest import TINY, tiny
@@ -94,3 +94,14 @@ def test_padded_cnn_trains_and_exports_through_both_formats(tmp_path: Path) -> N
     x = np.random.default_rng(2).random((2, 9, 200, 200), dtype=np.float32)
     assert_onnx_equals_torchscript(pt, onnx_path, x)
     assert load_policy(pt).act((x * 255).astype(np.uint8)).shape == (2, 3)
+
+
+def test_default_policy_is_the_highest_version_not_the_last_name(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(POLICY_ENV_VAR, raising=False)
+    (tmp_path / "policies").mkdir()
+    for name in ("milo_cnn_v9.pt", "milo_cnn_v10.pt", "milo_cnn_v2.pt"):
+        (tmp_path / "policies" / name).write_bytes(b"")
+    assert find_default_policy((tmp_path,)) == tmp_path / "policies" / "milo_cnn_v10.pt"
+    monkeypatch.setenv(POLICY_ENV_VAR, "/elsewhere/p.pt")
+    assert find_default_policy((tmp_path,)) == Path("/elsewhere/p.pt")

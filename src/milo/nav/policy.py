@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -152,14 +153,20 @@ POLICY_ENV_VAR = "MILO_POLICY"
 """Environment variable naming the policy file to use when none is given."""
 
 
-def find_default_policy() -> Path | None:
-    """``$MILO_POLICY``, else the newest-named ``policies/*.pt`` of the source checkout, else None."""
+def _version_key(path: Path) -> tuple[Any, ...]:
+    """Sort key that orders the numbers in a file name by value (``v10`` after ``v9``)."""
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name))
+
+
+def find_default_policy(bases: tuple[Path, ...] | None = None) -> Path | None:
+    """``$MILO_POLICY``, else the newest ``policies/*.pt`` (highest version in its name) of the
+    source checkout or the working directory (or of ``bases``), else None."""
     import os
 
     if os.environ.get(POLICY_ENV_VAR):
         return Path(os.environ[POLICY_ENV_VAR])
-    for base in (Path(__file__).resolve().parents[3], Path.cwd()):
-        found = sorted((base / "policies").glob("*.pt"))
+    for base in bases or (Path(__file__).resolve().parents[3], Path.cwd()):
+        found = sorted((base / "policies").glob("*.pt"), key=_version_key)
         if found:
             return found[-1]
     return None
