@@ -139,6 +139,8 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
 
     from milo.learn.rsl_env import RslGuideDogEnv
 
+    commit = git_commit()  # the code the run (or this resumed part of it) started with
+
     class MiloRunner(OnPolicyRunner):
         """rsl-rl's runner with atomic checkpoints that carry the milo config and wall time."""
 
@@ -146,7 +148,7 @@ def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> An
         started_s = time.perf_counter()
 
         def save(self, path: str, infos: dict | None = None) -> None:
-            info = {"train_config": config.to_dict(), "commit": git_commit(),
+            info = {"train_config": config.to_dict(), "commit": commit,
                     "wall_s": self.wall_s_before + time.perf_counter() - self.started_s, **(infos or {})}
             tmp = f"{path}.tmp"
             super().save(tmp, info)
