@@ -20,12 +20,14 @@ def test_demo_writes_a_gif_and_reports_every_reward_term(tmp_path):
 
 
 def test_episodes_of_a_batch_end_on_their_own(tmp_path):
-    # the shipped policy ends one generated episode of this batch (goal reached or left the map)
-    # before the others: the demo must go on with the rest
-    report = run_demo("demo_crossing", generated=3, steps=100, seed=0, out=tmp_path, policy=None, quiet=True)
-    lengths = [ep["steps"] for ep in report["episodes"][1:]]
-    assert len(set(lengths)) > 1 and max(lengths) == 100
-    assert len(imageio.mimread(tmp_path / "demo.gif")) == 100
+    # generated episodes end after 100 steps at the latest, the scenario's at its goal or 40 s time
+    # limit: whichever ends first is frozen while the others go on, and the demo stops when all
+    # have ended, whatever the policy does
+    report = run_demo("demo_crossing", generated=3, steps=170, seed=0, out=tmp_path, policy=None, quiet=True)
+    lengths = [ep["steps"] for ep in report["episodes"]]
+    assert max(lengths[1:]) <= 100 and lengths[0] <= 160
+    assert len(set(lengths)) > 1
+    assert len(imageio.mimread(tmp_path / "demo.gif", memtest=False)) == max(lengths)
 
 
 def test_cli_demo_and_bad_scenario(tmp_path, capsys):
