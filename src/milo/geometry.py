@@ -140,7 +140,7 @@ def distance_to_occupied_px(occupied: np.ndarray) -> np.ndarray:
     evaluation, irreproducible. Squared distances between pixel centres are integers, so rounding
     the square restores the exact value, the same on every call.
     """
-    import cv2  # lazily: geometry is imported by code that draws nothing
+    import cv2  # lazily: geometry is imported everywhere, this by few
 
     occupied = np.asarray(occupied, dtype=bool)
     if occupied.ndim != 2:
