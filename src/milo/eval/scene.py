@@ -87,8 +87,7 @@ class SceneGeometry:
         self.walkable = (grid == Label.WALKABLE) | (grid == GROUND_GAP)
         wall = grid == Label.WALL
         # distance from each cell centre to the nearest wall cell's edge
-        dt = distance_to_occupied_px(wall)
-        self.wall_dist_m = np.where(wall, 0.0, np.maximum(dt * self.res_m - 0.5 * self.res_m, 0.0))
+        self.wall_dist_m = np.maximum(distance_to_occupied_px(wall) * self.res_m - 0.5 * self.res_m, 0.0)
         k = self.lidar.wall_stride_cells
         rows, cols = np.nonzero(wall[::k, ::k])
         self.wall_xy = self.origin + (np.stack([cols, rows], axis=1) * k + 0.5) * self.res_m
