@@ -27,3 +27,31 @@ class Rates:
 
 RATES = Rates()
 """Default rates; one simulator step lasts ``RATES.policy_period_s`` (0.25 s)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StaleBounds:
+    """How old the newest message of each stream may be before the runtime stops the robot.
+
+    Each bound is a few periods of its stream, so one late or lost message is tolerated and two or
+    three are not. The perception pipeline uses the same bounds to mark its BEV degraded.
+    """
+
+    lidar_s: float = 0.5
+    """2.5 periods at 5 Hz."""
+    odometry_s: float = 0.25
+    """4.5 periods at 18 Hz."""
+    camera_s: float = 0.75
+    """3 periods at 4 Hz."""
+    handle_s: float = 0.25
+    """4.5 periods at 18 Hz."""
+    command_s: float = 0.75
+    """The control loop repeats the policy's last command for at most 3 policy periods."""
+
+    def for_stream(self, stream: str) -> float:
+        """The bound of ``stream`` (lidar, odometry, camera, handle, command)."""
+        return getattr(self, f"{stream}_s")
+
+
+STALE = StaleBounds()
+"""Default staleness bounds."""

@@ -25,6 +25,7 @@ from milo.perception.objects import ClusterConfig, LidarObjects, PedestrianEstim
 from milo.perception.segmentation import ColourSeedSegmenter, SegmentationResult, WalkableSegmenter
 from milo.perception.types import CameraFrame, HandleReading, LidarScan
 from milo.perception.voxel import Occupancy, UpdateReport, VoxelMap, VoxelMapConfig
+from milo.rates import STALE
 from milo.spec import DEFAULT_VIEWPORT_M
 
 
@@ -42,12 +43,12 @@ class PipelineConfig:
     """Handle encoder calibration."""
     viewport_m: float = DEFAULT_VIEWPORT_M
     """BEV viewport."""
-    lidar_stale_s: float = 0.5
-    """The LiDAR layer is stale when its latest sweep is older than this (2.5 periods at 5 Hz)."""
-    camera_stale_s: float = 0.75
-    """The camera layers are stale beyond this (3 periods at 4 Hz)."""
-    handle_stale_s: float = 0.25
-    """The handler is stale beyond this (4.5 periods at 18 Hz)."""
+    lidar_stale_s: float = STALE.lidar_s
+    """The LiDAR layer is stale when its latest sweep is older than this (``milo.rates.STALE``)."""
+    camera_stale_s: float = STALE.camera_s
+    """The camera layers are stale beyond this."""
+    handle_stale_s: float = STALE.handle_s
+    """The handler is stale beyond this."""
     pedestrian_merge_m: float = 0.7
     """A camera-only pedestrian closer than this to a LiDAR one is the same person."""
     track_gate_m: float = 0.8

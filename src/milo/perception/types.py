@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from milo.perception.camera import PinholeCamera
 from milo.perception.errors import PerceptionInputError
+from milo.world.model import DpadButton
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,3 +73,33 @@ class HandleReading:
     """Handle length set on the telescopic tube."""
     stamp_s: float
     """Read time."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Odometry:
+    """The robot's planar pose in ``odom`` and its body-frame twist, as the backend reports them."""
+
+    pose: tuple[float, float, float]
+    """x_m, y_m, yaw_rad in the odom frame."""
+    twist: tuple[float, float, float]
+    """Body-frame forward_mps, lateral_mps, yaw_radps."""
+    stamp_s: float
+    """Measurement time (backend clock)."""
+
+    def validated(self) -> Odometry:
+        """The message itself, or ``PerceptionInputError`` naming the first non-finite value."""
+        for name, values in (("pose", self.pose), ("twist", self.twist), ("stamp_s", (self.stamp_s,))):
+            for k, v in enumerate(values):
+                if not math.isfinite(v):
+                    raise PerceptionInputError(f"odometry at t={self.stamp_s!r} s: {name}[{k}] = {v!r} is not finite")
+        return self
+
+
+@dataclass(frozen=True, kw_only=True)
+class DpadPress:
+    """One press of the handle's 5-way D-pad."""
+
+    button: DpadButton
+    """center | up | down | left | right."""
+    stamp_s: float
+    """Press time (backend clock)."""
