@@ -50,11 +50,32 @@ class VelocityLimits:
     max_yaw_radps: float = 0.5
 
 
+@dataclass(frozen=True, kw_only=True)
+class Go2Dynamics:
+    """How fast the Go2's body follows a velocity command (the simulated robot's actuator).
+
+    Not measured on a robot here: a walking Go2 reaches a 1 m/s command in about half a second and
+    stops from it in about a third, which these limits give; the real robot applies its own ramp.
+    """
+
+    max_accel_mps2: float = 2.0
+    """Largest change of the forward and of the lateral speed per second, speeding up."""
+    max_decel_mps2: float = 3.0
+    """Largest change per second when a speed shrinks toward zero (stopping)."""
+    max_yaw_accel_radps2: float = 4.0
+    """Largest change of the yaw rate per second."""
+    command_hold_s: float = 1.0
+    """The robot keeps executing the last Move request this long, then stops on its own."""
+
+
 GO2 = RobotGeometry()
 """Default geometry: a Go2 Air/Pro with the Milo handle."""
 
 LIMITS = VelocityLimits()
 """Default velocity limits."""
+
+GO2_DYNAMICS = Go2Dynamics()
+"""Default acceleration limits and command hold of the simulated Go2."""
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
@@ -94,6 +115,23 @@ def handle_to_handler_body(
     reach = np.asarray(length_m) * np.cos(elevation_rad)
     mx, my = geometry.handle_mount_xy_m
     return np.stack([mx + reach * np.cos(azimuth_rad), my + reach * np.sin(azimuth_rad)], axis=-1)
+
+
+def handler_to_handle_angles(
+    xy_body_m: np.ndarray, length_m: float, geometry: RobotGeometry = GO2
+) -> tuple[float, float]:
+    """Inverse of ``handle_to_handler_body``: the (azimuth_rad, elevation_rad) that put the tip of a
+    handle of ``length_m`` above the body-frame ground point ``xy_body_m`` (as the encoders read them).
+
+    Raises ``ValueError`` when the point is farther from the joint than the handle reaches.
+    """
+    mx, my = geometry.handle_mount_xy_m
+    dx, dy = float(xy_body_m[0]) - mx, float(xy_body_m[1]) - my
+    reach = math.hypot(dx, dy)
+    if reach > length_m * (1.0 + 1e-9):
+        raise ValueError(f"handler at ({xy_body_m[0]:.3f}, {xy_body_m[1]:.3f}) m is {reach:.3f} m from the handle "
+                         f"joint, beyond the {length_m:.3f} m handle")
+    return math.atan2(dy, dx), math.acos(min(reach / length_m, 1.0))
 
 
 def action_to_twist(actions: np.ndarray, speed_mps: np.ndarray | float,
