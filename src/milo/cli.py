@@ -13,6 +13,7 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "milo.learn.cli",
     "eval": "milo.eval.cli",
     "perceive": "milo.perception.cli",
+    "guide": "milo.runtime.cli",
 }
 """Subcommand name -> module defining ``register(subparsers)``; the module's parser sets
 ``func`` (called with the parsed arguments, returning an exit code)."""

@@ -14,12 +14,18 @@ evaluation measures against the policy:
   count as not walkable, being unseen;
 - equal costs go to straight first, then the rightmost candidate (paper, Fig. "Costmap");
 - it knows nothing about the handler.
+
+Beyond the paper it honours the handler's turn request (DESIGN.md): while a turn is pending, the
+extreme candidate on the requested side wins wherever it is fully walkable (a branch of a
+junction; the milder candidates do not count, as a wide straight path leaves them free), and the
+request counts as taken from then on.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -31,6 +37,9 @@ CANDIDATES: tuple[str, ...] = ("extreme_left", "left", "straight", "right", "ext
 
 TIE_ORDER: tuple[str, ...] = ("straight", "extreme_right", "right", "left", "extreme_left")
 """Preference among equal costs: straight over lateral, then the rightmost."""
+
+TURN_CANDIDATES: dict[str, str] = {"left": "extreme_left", "right": "extreme_right"}
+"""The candidate that takes a pending turn request of each side."""
 
 TURN_IN_PLACE = "turn_in_place"
 """The decision when no candidate stays walkable ``min_free_m`` past the blind zone (e.g. facing a wall)."""
@@ -101,6 +110,8 @@ class CostmapDecision:
     """(2,) intermediate goal point in the body frame."""
     command: np.ndarray
     """(3,) (forward_mps, lateral_mps, yaw_radps)."""
+    turn_taken: bool = False
+    """The choice takes the pending turn request."""
 
 
 def candidate_curves(cfg: CostmapConfig) -> np.ndarray:
@@ -176,18 +187,25 @@ class CostmapPlanner:
         best = levels.min()
         return next(CANDIDATES.index(n) for n in TIE_ORDER if levels[CANDIDATES.index(n)] == best)
 
-    def plan(self, walkable: np.ndarray, speed_mps: float) -> CostmapDecision:
+    def plan(self, walkable: np.ndarray, speed_mps: float,
+             turn: Literal["none", "left", "right"] = "none") -> CostmapDecision:
         """Choose a candidate on ``walkable`` (BEV frame, bool) and pure-pursue its goal point at a
-        walking speed ``speed_mps``."""
+        walking speed ``speed_mps``; a pending ``turn`` takes its side's extreme candidate where that
+        one is fully walkable."""
         first_bad = self._first_bad(walkable)
         costs = 1.0 - first_bad / self.config.samples
         if (first_bad < self._usable_from).all():
             return CostmapDecision(choice=TURN_IN_PLACE, costs=costs, goal_body_m=np.zeros(2),
                                    command=np.array([0.0, 0.0, self.config.recover_yaw_radps]))
         k = self.choose(costs)
+        taken = False
+        if turn != "none":
+            side = CANDIDATES.index(TURN_CANDIDATES[turn])
+            if np.round(costs[side] * self.config.cost_levels) == 0:
+                k, taken = side, True
         goal = self.curves[k, self._goal_index[k]]
         return CostmapDecision(choice=CANDIDATES[k], costs=costs, goal_body_m=goal,
-                               command=self.track(goal, speed_mps))
+                               command=self.track(goal, speed_mps), turn_taken=taken)
 
     def track(self, goal_body_m: np.ndarray, speed_mps: float) -> np.ndarray:
         """Pure pursuit: the arc through the goal point has curvature 2 y / d^2; the speed drops as far
@@ -214,17 +232,24 @@ class CostmapTracker:
         self.planner = CostmapPlanner(config)
         self.goal_world_m: np.ndarray | None = None
         self.last: CostmapDecision | None = None
+        self.turn_taken = False
+        """Whether the last ``step`` committed to the pending turn request."""
 
     def reset(self) -> None:
         self.goal_world_m = None
         self.last = None
+        self.turn_taken = False
 
-    def step(self, walkable: np.ndarray, pose: np.ndarray, speed_mps: float) -> np.ndarray:
-        """(3,) command for a walkable BEV mask (camera view) seen at odom ``pose`` (x, y, yaw)."""
+    def step(self, walkable: np.ndarray, pose: np.ndarray, speed_mps: float,
+             turn: Literal["none", "left", "right"] = "none") -> np.ndarray:
+        """(3,) command for a walkable BEV mask (camera view) seen at odom ``pose`` (x, y, yaw) and a
+        pending ``turn`` request (see ``turn_taken``)."""
         cfg = self.planner.config
         goal = None if self.goal_world_m is None else world_to_body(pose, self.goal_world_m)
+        self.turn_taken = False
         if goal is None or goal[0] <= 0.0 or float(np.hypot(*goal)) < cfg.replan_within_m:
-            self.last = self.planner.plan(walkable, speed_mps)
+            self.last = self.planner.plan(walkable, speed_mps, turn)
+            self.turn_taken = self.last.turn_taken
             turning = self.last.choice == TURN_IN_PLACE
             self.goal_world_m = None if turning else body_to_world(pose, self.last.goal_body_m)
             return self.last.command

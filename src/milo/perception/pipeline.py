@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from milo.bev.floor import IGNORE, FloorConfig, FloorGrid
+from milo.bev.floor import IGNORE, WALKABLE, FloorConfig, FloorGrid
 from milo.bev.fusion import fuse
 from milo.geometry import GO2, RobotGeometry, world_to_body
 from milo.perception.depth import DepthCalibration, DepthEstimator, calibrate_depth, depth_pedestrian
@@ -73,6 +73,14 @@ class FusedBev:
     """Handler painted (body frame)."""
 
 
+@dataclass(frozen=True, kw_only=True, eq=False)
+class CameraAnalysis:
+    """What the image alone gives: the walkable mask and the detections."""
+
+    segmentation: SegmentationResult
+    detections: list[Detection]
+
+
 class PerceptionPipeline:
     """LiDAR voxel map + walkable segmentation + detection + pedestrian depth + handle -> BEV."""
 
@@ -112,6 +120,25 @@ class PerceptionPipeline:
     def detections(self) -> list[Detection]:
         """Latest camera detections."""
         return self._detections
+
+    @property
+    def lidar_stamp_s(self) -> float:
+        """Stamp of the newest sweep in the map (-inf before the first)."""
+        return self._lidar_stamp
+
+    @property
+    def camera_stamp_s(self) -> float:
+        """Stamp of the newest camera frame on the floor (-inf before the first)."""
+        return self._camera_stamp
+
+    @property
+    def handle_error(self) -> str | None:
+        """Why the last handle reading could not place the handler (None when it could)."""
+        return self._handle_error
+
+    def walkable(self, pose: np.ndarray, viewport_m: float) -> np.ndarray:
+        """(200, 200) bool BEV of the floor segmented walkable so far, for a robot at ``pose``."""
+        return self.floor.sample(pose, viewport_m) == WALKABLE
 
     @property
     def lidar_objects(self) -> LidarObjects | None:
@@ -162,9 +189,11 @@ class PerceptionPipeline:
 
     def on_camera(self, frame: CameraFrame, pose: np.ndarray) -> SegmentationResult:
         """Segment the walkable ground, detect, and project both onto the floor."""
-        if frame.stamp_s < self._camera_stamp:
-            raise TimestampError(
-                f"camera frame at t={frame.stamp_s:.3f} s is older than the last (t={self._camera_stamp:.3f} s)")
+        return self.integrate_camera(frame, self.analyse_camera(frame), pose)
+
+    def analyse_camera(self, frame: CameraFrame) -> CameraAnalysis:
+        """The image-only half of ``on_camera`` (segmentation and detection): it reads no pipeline state,
+        so a runtime can run it outside the lock that guards the rest."""
         image = frame.camera.check_image(frame.image)
         t0 = time.perf_counter()
         seg = self.segmenter.segment(image)
@@ -172,6 +201,15 @@ class PerceptionPipeline:
         t0 = time.perf_counter()
         dets = self.detector.detect(image) if self.detector is not None else []
         self._time("detection", t0)
+        return CameraAnalysis(segmentation=seg, detections=dets)
+
+    def integrate_camera(self, frame: CameraFrame, analysis: CameraAnalysis, pose: np.ndarray) -> SegmentationResult:
+        """Project an ``analyse_camera`` result of ``frame`` onto the floor and link its detections."""
+        if frame.stamp_s < self._camera_stamp:
+            raise TimestampError(
+                f"camera frame at t={frame.stamp_s:.3f} s is older than the last (t={self._camera_stamp:.3f} s)")
+        image = frame.image
+        seg, dets = analysis.segmentation, analysis.detections
         mask = seg.mask.astype(np.uint8)
         for d in dets:
             u0, v0, u1, v1 = (int(round(v)) for v in d.box_px)

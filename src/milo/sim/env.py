@@ -284,6 +284,8 @@ class BatchedGuideDogEnv:
         self.has_prev = np.zeros(n, dtype=bool)
         self.speed_mps = np.full(n, self.cfg.limits.target_forward_mps)
         self.handler_body = np.zeros((n, 2))
+        self.handle_length_m = np.ones(n)
+        """Length of each env's telescopic handle (with ``handler_body``, what the encoders read)."""
         self.handlers = np.zeros((n, 3))
         self.goals = np.full((n, 3), np.nan)
         self.obstacles = np.zeros((n, 1, 6))
@@ -307,12 +309,18 @@ class BatchedGuideDogEnv:
     # -- seeding and resets -------------------------------------------------------------
 
     def _seed(self, seed: int | None) -> None:
-        children = np.random.SeedSequence(seed).spawn(self.num_envs)
-        self._rngs = [np.random.default_rng(c) for c in children]
+        self.seed_envs(np.random.SeedSequence(seed).spawn(self.num_envs))
 
-    def _sample_handler(self, rng: np.random.Generator, world: World) -> np.ndarray:
-        """Handler position in the body frame: the world's handle set-up, with the angles the
-        world leaves open drawn at random, clear of the robot's footprint."""
+    def seed_envs(self, sequences: Sequence[np.random.SeedSequence]) -> None:
+        """Give env k the random stream of ``sequences[k]``, e.g. the k-th child of another batch's seed,
+        so that one env replays the k-th episode of that batch; takes effect at the next reset."""
+        if len(sequences) != self.num_envs:
+            raise ValueError(f"need {self.num_envs} seed sequences, got {len(sequences)}")
+        self._rngs = [np.random.default_rng(c) for c in sequences]
+
+    def _sample_handler(self, e: int, rng: np.random.Generator, world: World) -> None:
+        """Place env ``e``'s handler (``handler_body``, ``handle_length_m``): the world's handle
+        set-up, with the angles the world leaves open drawn at random, clear of the robot's footprint."""
         g, spec, cfg = self.cfg.geometry, world.handler, self.cfg
         length = spec.handle_length_m if self.scenario is not None else rng.uniform(*g.handle_length_range_m)
         sign = -1.0 if spec.side == "right" else 1.0
@@ -324,7 +332,9 @@ class BatchedGuideDogEnv:
             xy = handle_to_handler_body(sign * (math.pi - offset), elev, length, g)
             gap = math.hypot(max(abs(xy[0]) - g.half_length_m, 0.0), max(abs(xy[1]) - g.half_width_m, 0.0))
             if gap >= g.handler_radius_m + cfg.handler_clearance_m:
-                return xy
+                self.handler_body[e] = xy
+                self.handle_length_m[e] = length
+                return
         raise ValueError(f"world {world.name!r}: the handle set-up puts the handler on the robot "
                          f"(side {spec.side}, length {length} m)")
 
@@ -393,7 +403,7 @@ class BatchedGuideDogEnv:
             self._load_world(e, world, rng)
             self.poses[e] = world.start
             for _ in range(self.cfg.spawn_tries):
-                self.handler_body[e] = self._sample_handler(rng, world)
+                self._sample_handler(e, rng, world)
                 if not self._spawn_collides(e):
                     return world
 
@@ -415,7 +425,7 @@ class BatchedGuideDogEnv:
             self.speed_mps[e] = world.speed_mps
             self.grids[e] = self._base_grid
             self._load_world(e, world, rng)
-            self.handler_body[e] = self._sample_handler(rng, world)
+            self._sample_handler(e, rng, world)
         self.steps[e] = 0
         self.has_prev[e] = False
         self.prev_actions[e] = 0.0

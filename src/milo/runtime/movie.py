@@ -1,0 +1,89 @@
+"""A movie of a run (``milo guide``'s GIF): what the robot saw and what it did, one frame per BEV.
+
+Each frame: the camera image with the walkable mask (green) and detections (boxes), the fused BEV
+the controller received, and a status line (time, mode, walking speed, turn request, the command
+sent). A runtime sink: it only keeps small copies, so it never slows the loops.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from milo.rates import RATES
+from milo.spec import colorize
+
+CAMERA_WIDTH_PX = 360
+"""Width of the camera panel (the 900 x 400 frame scaled down)."""
+STATUS_H_PX = 36
+
+
+class MovieSink:
+    """Collects frames; ``save(path)`` writes the GIF (and a PNG of a frame in the middle)."""
+
+    def __init__(self, every: int = 2, max_frames: int = 400) -> None:
+        self.every = every
+        """Keep one BEV in this many (2: 2 frames per second of a 4 Hz run)."""
+        self.max_frames = max_frames
+        self.frames: list[np.ndarray] = []
+        self._camera: np.ndarray | None = None
+        self._state: dict[str, Any] = {}
+        self._sent = np.zeros(3)
+        self._count = 0
+
+    def camera_analysis(self, frame: Any, analysis: Any) -> None:
+        img = frame.image
+        h, w = img.shape[:2]
+        small = cv2.resize(img, (CAMERA_WIDTH_PX, round(h * CAMERA_WIDTH_PX / w)), interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(analysis.segmentation.mask.astype(np.uint8), small.shape[1::-1],
+                          interpolation=cv2.INTER_NEAREST).astype(bool)
+        out = small.copy()
+        out[mask] = (0.6 * out[mask] + 0.4 * np.array([40, 220, 40])).astype(np.uint8)
+        k = CAMERA_WIDTH_PX / w
+        for d in analysis.detections:
+            u0, v0, u1, v1 = (int(round(c * k)) for c in d.box_px)
+            cv2.rectangle(out, (u0, v0), (u1, v1), (255, 220, 0), 1)
+        self._camera = out
+
+    def state(self, t_s: float, data: dict[str, Any]) -> None:
+        self._state = data
+
+    def command(self, t_s: float, requested: Any, sent: Any, interventions: list[str]) -> None:
+        self._sent = np.asarray(sent, dtype=np.float64)
+
+    def bev(self, t_s: float, labels: np.ndarray, degraded: tuple[str, ...] = ()) -> None:
+        self._count += 1
+        if (self._count - 1) % self.every or len(self.frames) >= self.max_frames:
+            return
+        bev = colorize(labels)
+        cam = self._camera if self._camera is not None else np.zeros((160, CAMERA_WIDTH_PX, 3), np.uint8)
+        h = max(cam.shape[0], bev.shape[0])
+        body = np.full((h, cam.shape[1] + bev.shape[1] + 4, 3), 255, np.uint8)
+        body[: cam.shape[0], : cam.shape[1]] = cam
+        body[: bev.shape[0], cam.shape[1] + 4:] = bev
+        frame = np.full((h + STATUS_H_PX, body.shape[1], 3), 255, np.uint8)
+        frame[STATUS_H_PX:] = body
+        s = self._state
+        mode = s.get("mode", "?")
+        line1 = f"t={t_s:5.1f}s  {mode}  speed {s.get('speed_mps', 0):.1f} m/s  turn {s.get('turn', 'none')}"
+        line2 = f"cmd fwd {self._sent[0]:+.2f} m/s  lat {self._sent[1]:+.2f} m/s  yaw {self._sent[2]:+.2f} rad/s"
+        colour = (0, 0, 0) if mode == "walking" else (200, 0, 0)
+        cv2.putText(frame, line1, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, colour, 1, cv2.LINE_AA)
+        cv2.putText(frame, line2, (4, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (60, 60, 60), 1, cv2.LINE_AA)
+        self.frames.append(frame)
+
+    def save(self, path: str | Path) -> list[Path]:
+        """Write ``path`` (GIF) and the same name with ``.png`` (a frame from the middle)."""
+        import imageio.v2 as imageio
+
+        if not self.frames:
+            return []
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimsave(path, self.frames, duration=RATES.policy_period_s * self.every, loop=0)
+        still = path.with_suffix(".png")
+        imageio.imwrite(still, self.frames[len(self.frames) // 2])
+        return [path, still]
