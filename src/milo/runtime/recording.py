@@ -92,11 +92,13 @@ class Stamped:
 
 
 class Lazy(Sequence[T]):
-    """A read-only sequence whose elements are decoded from their stored form on each access."""
+    """A read-only sequence of stamped elements decoded from their stored form on each access."""
 
-    def __init__(self, items: list[Any], decode: Callable[[Any], T]) -> None:
+    def __init__(self, items: list[tuple[Any, ...]], decode: Callable[[Any], T]) -> None:
         self._items = items
         self._decode = decode
+        self.stamps_s = [item[0] for item in items]
+        """Stamp of each element, known without decoding it."""
 
     def __len__(self) -> int:
         return len(self._items)
