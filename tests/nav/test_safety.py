@@ -1,9 +1,12 @@
 """Local obstacle safety filter: the paper's 3 x 3 x 3 example table, a one-control-period safety
-property over random point clouds, yaw, height and bad-input handling."""
+property over random point clouds, yaw, height and bad-input handling, and the same decisions as the
+plain NumPy reference (``bench/reference_safety.py``) on random clouds."""
 
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +15,11 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from milo.geometry import GO2, integrate_twist, world_to_body
-from milo.nav.safety import Intervention, SafetyConfig, SafetyFilter, footprint_distance
+from milo.nav.safety import Intervention, SafetyConfig, SafetyDecision, SafetyFilter, footprint_distance
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+import reference_safety
+from safety import sweep
 
 CFG = SafetyConfig()
 HL, HW = GO2.half_length_m, GO2.half_width_m
@@ -240,3 +247,64 @@ def test_one_period_never_approaches_critical_points(xy: np.ndarray, command: tu
         assert abs(out[1]) == PUSH
     else:
         assert abs(out[1]) <= abs(requested[1]) and out[1] * requested[1] >= 0
+
+
+def random_cloud(seed: int, dims: int, n_near: int, n_far: int, wall_gap_m: float, n_bad: int) -> np.ndarray:
+    """A shuffled (N, dims) cloud: points around the footprint, a wall line ``wall_gap_m`` from it at a
+    random angle, far points up to 10 m, rows with non-finite values; for 3-D, heights of the ground,
+    the obstacle band and above it, some exactly on the band's limits."""
+    rng = np.random.default_rng(seed)
+    near = rng.uniform([-1.2, -0.9], [1.2, 0.9], (n_near, 2))
+    angle = rng.uniform(-math.pi, math.pi)
+    normal, along = np.array([math.cos(angle), math.sin(angle)]), np.array([-math.sin(angle), math.cos(angle)])
+    s = rng.uniform(-2.0, 2.0, 200)
+    wall = normal * (HL + wall_gap_m) + np.outer(s, along)
+    far = rng.uniform(-10.0, 10.0, (n_far, 2))
+    xy = np.vstack([near, wall, far])
+    if dims == 3:
+        z = rng.choice([0.0, CFG.min_height_m, 0.3, CFG.max_height_m, 1.5], len(xy), p=[0.3, 0.05, 0.4, 0.05, 0.2])
+        xy = np.column_stack([xy, z + rng.normal(0.0, 0.01, len(xy)) * (rng.random(len(xy)) < 0.5)])
+    bad = xy[rng.integers(0, len(xy), n_bad)].copy()
+    bad[np.arange(n_bad), rng.integers(0, dims, n_bad)] = rng.choice([np.nan, np.inf, -np.inf], n_bad)
+    return rng.permutation(np.vstack([xy, bad]))
+
+
+def same_decision(new: SafetyDecision, ref: reference_safety.SafetyDecision) -> None:
+    np.testing.assert_array_equal(new.command, ref.command)
+    assert {str(w) for w in new.interventions} == {str(w) for w in ref.interventions}
+    for name in ("nearest_m", "front_clearance_m", "left_clearance_m", "right_clearance_m"):
+        assert getattr(new, name) == getattr(ref, name), name
+
+
+REFERENCE_CONFIGS = [{}, {"control_period_s": 0.25}, {"corridor_margin_m": 0.0, "push_speed_mps": 0.0}]
+"""Configurations both filters are compared under: the defaults, the evaluation's 4 Hz hold, no margins."""
+
+speed = st.one_of(st.just(0.0), st.floats(-1.5, 1.5))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    dims=st.sampled_from([2, 3]),
+    n_near=st.integers(0, 400),
+    n_far=st.integers(0, 2000),
+    wall_gap_m=st.floats(0.0, 1.5),
+    n_bad=st.integers(0, 5),
+    command=st.tuples(speed, speed, st.one_of(st.just(0.0), st.floats(-1.0, 1.0))),
+    config=st.sampled_from(REFERENCE_CONFIGS),
+)
+def test_same_decisions_as_the_numpy_reference(seed: int, dims: int, n_near: int, n_far: int,
+                                               wall_gap_m: float, n_bad: int, command: tuple, config: dict) -> None:
+    points = random_cloud(seed, dims, n_near, n_far, wall_gap_m, n_bad)
+    new = SafetyFilter(SafetyConfig(**config)).filter_verbose(command, points)
+    ref = reference_safety.SafetyFilter(reference_safety.SafetyConfig(**config)).filter_verbose(command, points)
+    same_decision(new, ref)
+
+
+def test_same_decisions_as_the_reference_on_lidar_sweeps() -> None:
+    rng = np.random.default_rng(1)
+    new, ref = SafetyFilter(), reference_safety.SafetyFilter()
+    for _ in range(10):
+        cloud = sweep(rng, 24_000)
+        for command in rng.uniform([-0.5, -1.5, -0.5], [1.4, 1.5, 0.5], (5, 3)):
+            same_decision(new.filter_verbose(command, cloud), ref.filter_verbose(command, cloud))

@@ -20,20 +20,33 @@ from the footprint rectangle, not from the robot's centre. In order:
 So the filter never raises a component's magnitude nor flips its sign, except the lateral push, and
 one control period of its output never brings the footprint closer to a point already within the
 critical distance.
+
+Most of a sweep's ~30 k points can change nothing. One numba pass over the cloud finds the three
+corridor clearances and keeps only the points that can: those within the critical distance plus the
+farthest one control period of any output can move a footprint point, and the nearest. The rules then
+run on those few, their per-point loops as numba kernels that take NumPy's float operations, so every
+decision is the plain NumPy version's (``bench/reference_safety.py``, timed against in
+``bench/safety.py``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numba import njit
 
 from milo.geometry import GO2, integrate_twist, world_to_body
 from milo.rates import RATES
 
 _ROUND_OFF_M = 1e-12
 """Distance changes below this are float round-off, not motion."""
+_KEEP_SLACK_M = 1e-6
+"""Added to the distance within which a point can change a command, far above its round-off."""
+_NEAREST_SLACK = 1e-9
+"""Relative slack on squared distances for the nearest point's candidates (round-off is ~1e-16)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -136,10 +149,18 @@ def _min(values: np.ndarray) -> float:
 
 
 class SafetyFilter:
-    """Reactive filter of body-frame velocity commands against nearby obstacle points."""
+    """Reactive filter of body-frame velocity commands against nearby obstacle points.
+
+    Construction filters one command, so that loading (or, after a change, compiling) the numba
+    kernels, seconds, happens here and not in the first control period.
+    """
 
     def __init__(self, config: SafetyConfig | None = None) -> None:
         self.config = config or SafetyConfig()
+        cfg = self.config
+        ahead = [0.5 * cfg.footprint_length_m + 0.5 * cfg.critical_distance_m, 0.0,
+                 0.5 * (cfg.min_height_m + cfg.max_height_m)]
+        self.filter_verbose((0.1, 0.1, 0.1), np.array([ahead]))
 
     def filter(self, command: np.ndarray | tuple[float, float, float], points: np.ndarray) -> np.ndarray:
         """Safe (forward_mps, lateral_mps, yaw_radps) for a command and (N, 2 | 3) body-frame points."""
@@ -155,21 +176,19 @@ class SafetyFilter:
         """
         cfg = self.config
         requested = _check_command(command)
-        xy = self._obstacles_xy(points)
-        hl, hw = 0.5 * cfg.footprint_length_m, 0.5 * cfg.footprint_width_m
-        dist, normal = footprint_distance(xy, hl, hw)
-        outside = dist > 0
-        xy, dist, normal = xy[outside], dist[outside], normal[outside]
-
-        ahead = (xy[:, 0] > hl) & (np.abs(xy[:, 1]) <= hw + cfg.corridor_margin_m)
-        beside = np.abs(xy[:, 0]) <= hl + cfg.corridor_margin_m
-        front = _min(xy[ahead, 0] - hl)
-        left = _min(xy[beside & (xy[:, 1] > hw), 1] - hw)
-        right = _min(-xy[beside & (xy[:, 1] < -hw), 1] - hw)
-
         vx, vy, wz = (float(c) for c in requested)
+        # float(): an int field would otherwise compile the kernels again, in the control loop.
+        hl, hw = 0.5 * float(cfg.footprint_length_m), 0.5 * float(cfg.footprint_width_m)
+        dc, push = float(cfg.critical_distance_m), float(cfg.push_speed_mps)
+        # No output moves the footprint farther than this (|forward| and |lateral| only shrink, but
+        # for the push), so no point farther than the critical distance plus it can change anything.
+        reach_m = self._reach_m(abs(vx), max(abs(vy), push), wz)
+        front, left, right, xy, dist, normal = _scan(
+            _as_points(points), hl, hw, hw + float(cfg.corridor_margin_m), hl + float(cfg.corridor_margin_m),
+            float(cfg.min_height_m), float(cfg.max_height_m), dc + reach_m + _KEEP_SLACK_M,
+        )
+
         why: set[Intervention] = set()
-        dc = cfg.critical_distance_m
         if vx > 0 and front < cfg.slow_distance_m:
             vx *= float(np.clip((front - dc) / (cfg.slow_distance_m - dc), 0.0, 1.0))
             why.add(Intervention.SLOW_FORWARD)
@@ -178,29 +197,15 @@ class SafetyFilter:
             vy = 0.0
             why.add(Intervention.BLOCK_LATERAL)
 
-        n = normal[dist <= dc]
-        on_left, on_right = bool(np.any(n[:, 1] > 0)), bool(np.any(n[:, 1] < 0))
-        if on_left != on_right:
-            pushed = min(vy, -cfg.push_speed_mps) if on_left else max(vy, cfg.push_speed_mps)
-            if pushed != vy:
-                vy = pushed
-                why.add(Intervention.PUSH_AWAY)
-        elif on_left and vy != 0:
-            vy = 0.0
-            why.add(Intervention.CRITICAL_LIMIT)
-        # Keep n_x vx + n_y vy <= 0 for every critical point; n_y vy <= 0 already, so lo <= 0 <= hi.
-        slack = -n[:, 1] * vy
-        ahead_n, behind_n = n[:, 0] > 0, n[:, 0] < 0
-        hi = _min(slack[ahead_n] / n[ahead_n, 0])
-        lo = -_min(slack[behind_n] / -n[behind_n, 0])
-        if not lo <= vx <= hi:
-            vx = min(max(vx, lo), hi)
+        vx, vy, pushed, limited = _limit_critical(vx, vy, dist, normal, dc, push)
+        if pushed:
+            why.add(Intervention.PUSH_AWAY)
+        if limited:
             why.add(Intervention.CRITICAL_LIMIT)
 
-        if wz != 0 and xy.size:
-            pose = integrate_twist(np.zeros(3), np.array([vx, vy, wz]), cfg.control_period_s)
-            after, _ = footprint_distance(world_to_body(pose, xy), hl, hw)
-            if np.any((after <= dc) & (after < dist - _ROUND_OFF_M)):
+        if wz != 0:
+            near_xy, near_dist = _within(xy, dist, dc + self._reach_m(vx, vy, wz) + _KEEP_SLACK_M)
+            if len(near_dist) and self._yaw_approaches(np.array([vx, vy, wz]), near_xy, near_dist):
                 wz = 0.0
                 why.add(Intervention.BLOCK_YAW)
 
@@ -214,18 +219,133 @@ class SafetyFilter:
             right_clearance_m=right,
         )
 
-    def _obstacles_xy(self, points: np.ndarray) -> np.ndarray:
-        """(M, 2) finite obstacle points at a height that can hit the robot."""
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] not in (2, 3):
-            raise ValueError(
-                f"points must be an (N, 2) or (N, 3) body-frame array in metres, got {pts.shape}"
-            )
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        if pts.shape[1] == 3:
-            z = pts[:, 2]
-            pts = pts[(z >= self.config.min_height_m) & (z <= self.config.max_height_m)]
-        return pts[:, :2]
+    def _yaw_approaches(self, command: np.ndarray, xy: np.ndarray, dist: np.ndarray) -> bool:
+        """Rule 4: whether one control period of ``command`` ends with one of the points (M, 2) at
+        footprint distances ``dist`` within the critical distance and closer than it started."""
+        cfg = self.config
+        pose = integrate_twist(np.zeros(3), command, cfg.control_period_s)
+        half_length_m, half_width_m = 0.5 * float(cfg.footprint_length_m), 0.5 * float(cfg.footprint_width_m)
+        after = _distances(world_to_body(pose, xy), half_length_m, half_width_m)
+        return bool(np.any((after <= cfg.critical_distance_m) & (after < dist - _ROUND_OFF_M)))
+
+    def _reach_m(self, vx: float, vy: float, wz: float) -> float:
+        """The farthest a footprint point moves in one control period of (vx, vy, wz) when it turns (0 when
+        it does not: rule 4 then does not look ahead): the translation plus the corner's rotation."""
+        if wz == 0:
+            return 0.0
+        cfg = self.config
+        t = cfg.control_period_s
+        corner_m = 0.5 * math.hypot(cfg.footprint_length_m, cfg.footprint_width_m)
+        # A rotation by a moves a point at radius r by 2 r sin(a / 2) <= r min(a, 2).
+        return math.hypot(vx, vy) * t + corner_m * min(abs(wz) * t, 2.0)
+
+
+def _as_points(points: np.ndarray) -> np.ndarray:
+    """``points`` as a C-contiguous float64 (N, 2 | 3) array, or ValueError."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise ValueError(f"points must be an (N, 2) or (N, 3) body-frame array in metres, got {pts.shape}")
+    return np.ascontiguousarray(pts)
+
+
+@njit(cache=True)
+def _scan(points, half_length_m, half_width_m, front_half_width_m, side_half_length_m, min_height_m, max_height_m,
+          keep_m):
+    """(front, left, right, xy, dist, normal): corridor clearances over every obstacle point, and the
+    (M, 2) obstacle points within ``keep_m`` of the footprint or about as near as the nearest, with
+    ``footprint_distance`` of them. Obstacle points are the rows with finite values, for (N, 3) within
+    the height band, outside the footprint. Every value takes the float operations NumPy takes for it
+    (``hypot`` is the C library's in both), so they are the same numbers."""
+    n, has_z = points.shape[0], points.shape[1] == 3
+    sq = np.empty(n)
+    front = left = right = nearest_sq = np.inf
+    for i in range(n):
+        sq[i] = np.nan
+        # Height first: ground returns, the most common rejection, come in runs along a sweep.
+        if has_z and not min_height_m <= points[i, 2] <= max_height_m:
+            continue
+        x, y = points[i, 0], points[i, 1]
+        ax, ay = abs(x), abs(y)
+        if not (ax < np.inf and ay < np.inf):
+            continue
+        gx, gy = ax - half_length_m, ay - half_width_m
+        if gx <= 0 and gy <= 0:
+            continue
+        gx, gy = max(gx, 0.0), max(gy, 0.0)
+        sq[i] = gx * gx + gy * gy
+        nearest_sq = min(nearest_sq, sq[i])
+        if x > half_length_m and ay <= front_half_width_m:
+            front = min(front, x - half_length_m)
+        if ax <= side_half_length_m:
+            if y > half_width_m:
+                left = min(left, y - half_width_m)
+            elif y < -half_width_m:
+                right = min(right, -y - half_width_m)
+    bound = max(keep_m * keep_m, nearest_sq * (1 + _NEAREST_SLACK))
+    m = 0
+    for i in range(n):
+        if sq[i] <= bound:
+            m += 1
+    xy = np.empty((m, 2))
+    m = 0
+    for i in range(n):
+        if sq[i] <= bound:
+            xy[m, 0], xy[m, 1] = points[i, 0], points[i, 1]
+            m += 1
+    dist = _distances(xy, half_length_m, half_width_m)
+    normal = np.empty((m, 2))
+    for i in range(m):
+        normal[i, 0] = (xy[i, 0] - min(max(xy[i, 0], -half_length_m), half_length_m)) / dist[i]
+        normal[i, 1] = (xy[i, 1] - min(max(xy[i, 1], -half_width_m), half_width_m)) / dist[i]
+    return front, left, right, xy, dist, normal
+
+
+@njit(cache=True)
+def _limit_critical(vx, vy, dist, normal, critical_distance_m, push_speed_mps):
+    """Rule 3: (vx, vy, pushed, limited) for the points at ``dist`` (M,) with outward ``normal`` (M, 2)."""
+    on_left = on_right = pushed = limited = False
+    for i in range(len(dist)):
+        if dist[i] <= critical_distance_m:
+            on_left |= normal[i, 1] > 0
+            on_right |= normal[i, 1] < 0
+    if on_left != on_right:
+        push = min(vy, -push_speed_mps) if on_left else max(vy, push_speed_mps)
+        if push != vy:
+            vy, pushed = push, True
+    elif on_left and vy != 0:
+        vy, limited = 0.0, True
+    # Keep n_x vx + n_y vy <= 0 for every critical point; n_y vy <= 0 already, so lo <= 0 <= hi.
+    hi = lo = np.inf
+    for i in range(len(dist)):
+        if dist[i] <= critical_distance_m:
+            slack = -normal[i, 1] * vy
+            if normal[i, 0] > 0:
+                hi = min(hi, slack / normal[i, 0])
+            elif normal[i, 0] < 0:
+                lo = min(lo, slack / -normal[i, 0])
+    lo = -lo
+    if not lo <= vx <= hi:
+        vx, limited = min(max(vx, lo), hi), True
+    return vx, vy, pushed, limited
+
+
+@njit(cache=True)
+def _within(xy, dist, bound_m):
+    """The points (M, 2) and their distances (M,) with a distance up to ``bound_m``."""
+    keep = np.flatnonzero(dist <= bound_m)
+    return xy[keep], dist[keep]
+
+
+@njit(cache=True)
+def _distances(xy, half_length_m, half_width_m):
+    """``footprint_distance(xy, ...)[0]`` by the same float operations (``hypot`` is the C library's in
+    both NumPy and numba), without NumPy's per-call costs."""
+    dist = np.empty(xy.shape[0])
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        dist[i] = math.hypot(x - min(max(x, -half_length_m), half_length_m), y - min(max(y, -half_width_m),
+                                                                                    half_width_m))
+    return dist
 
 
 def _check_command(command: np.ndarray | tuple[float, float, float]) -> np.ndarray:
@@ -235,8 +355,8 @@ def _check_command(command: np.ndarray | tuple[float, float, float]) -> np.ndarr
         raise ValueError(
             f"command must be 3 numbers (forward_mps, lateral_mps, yaw_radps), got shape {cmd.shape}"
         )
-    names = ("forward_mps", "lateral_mps", "yaw_radps")
-    bad = [f"{name}={value}" for name, value in zip(names, cmd, strict=True) if not np.isfinite(value)]
-    if bad:
+    if not np.isfinite(cmd).all():
+        names = ("forward_mps", "lateral_mps", "yaw_radps")
+        bad = [f"{name}={value}" for name, value in zip(names, cmd, strict=True) if not np.isfinite(value)]
         raise ValueError(f"command has non-finite components: {', '.join(bad)}")
     return cmd
