@@ -24,9 +24,10 @@ backend's clock as integer nanoseconds (a simulated run starts at 0). Topics (sc
 Callers (the runtime's loop threads) only put a reference on a bounded queue; one writer thread
 encodes and writes. A full queue drops the message and counts it, so recording never stalls a loop:
 callers must not mutate the arrays they hand over (sensor messages are immutable by contract; the
-BEV labels are copied). The file is zstd-chunked and a chunk is closed and flushed every
-``flush_interval_s``, so a process killed mid-run loses at most that much plus the queue's content
-(see ``milo.runtime.recording`` for reading and repairing such a file). Non-finite floats are written
+BEV labels are copied). The file is chunked (zstd-compressed with ``compress=True``) and a chunk is
+closed and handed to the OS every ``flush_interval_s``, so a process killed mid-run loses at most that
+much plus the queue's content (see ``milo.runtime.recording`` for reading and repairing such a file);
+only ``close`` fsyncs, so a power cut may lose what the OS had not yet written. Non-finite floats are written
 as JSON's NaN/Infinity extension: Python reads them back; strict viewers reject those messages.
 """
 
