@@ -18,7 +18,7 @@ from _common import emit, provenance, summary
 from reference_safety import SafetyFilter as ReferenceFilter
 
 from milo.geometry import GO2
-from milo.nav.safety import SafetyDecision, SafetyFilter
+from milo.nav.safety import SafetyDecision, SafetyFilter, footprint_distance
 
 SENSOR_XYZ_M = (0.28, 0.0, 0.30)
 """LiDAR optical centre in the body frame (the Go2's, as in ``milo.robot.sim_sensors``)."""
@@ -54,12 +54,14 @@ def _line_hits(dirs: np.ndarray, points: np.ndarray, normals: np.ndarray, origin
 def sweep(rng: np.random.Generator, n_points: int) -> np.ndarray:
     """(n_points, 3) body-frame returns of one sweep in a random street or corridor scene, in scan order
     (azimuth by azimuth, rings bottom-up): two walls 0.05-2.5 m beside the footprint at a slight angle,
-    sometimes one across ahead, boxes and pedestrians as upright cylinders, the ground between."""
+    sometimes one across ahead, boxes and pedestrians as upright cylinders clear of the footprint, the
+    ground between."""
     origin = np.array(SENSOR_XYZ_M[:2])
     h = SENSOR_XYZ_M[2]
     skew = rng.uniform(-0.2, 0.2)
     along, normal = np.array([math.cos(skew), math.sin(skew)]), np.array([-math.sin(skew), math.cos(skew)])
-    gaps = rng.uniform(0.05, 2.5, 2) + GO2.half_width_m
+    # Gaps from the footprint: add the rectangle's extent along the wall's normal.
+    gaps = rng.uniform(0.05, 2.5, 2) + GO2.half_length_m * abs(normal[0]) + GO2.half_width_m * abs(normal[1])
     wall_pts = [gaps[0] * normal, -gaps[1] * normal]
     wall_normals = [normal, normal]
     if rng.random() < 0.5:
@@ -68,6 +70,8 @@ def sweep(rng: np.random.Generator, n_points: int) -> np.ndarray:
     k = rng.integers(2, 12)
     centres = np.column_stack([rng.uniform(-9, 9, k), rng.uniform(-3, 3, k)])
     radii = rng.uniform(0.15, 0.5, k)
+    apart = footprint_distance(centres, GO2.half_length_m, GO2.half_width_m)[0] >= radii + 0.05
+    centres, radii, k = centres[apart], radii[apart], int(apart.sum())
     heights = np.where(rng.random(k) < 0.4, 1.7, rng.uniform(0.3, 1.2, k))
 
     az = np.linspace(-math.pi, math.pi, AZIMUTH_STEPS, endpoint=False)

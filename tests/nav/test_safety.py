@@ -1,6 +1,7 @@
 """Local obstacle safety filter: the paper's 3 x 3 x 3 example table, a one-control-period safety
-property over random point clouds, yaw, height and bad-input handling, and the same decisions as the
-plain NumPy reference (``bench/reference_safety.py``) on random clouds."""
+property over random point clouds, yaw, height, the self-mask and the stop for points inside the
+footprint, bad-input handling, and the same decisions as the plain NumPy reference
+(``bench/reference_safety.py``) on random clouds."""
 
 from __future__ import annotations
 
@@ -182,9 +183,54 @@ def test_non_finite_rows_dropped_and_empty_cloud_passes() -> None:
         assert not decision.intervened and decision.nearest_m == math.inf
 
 
-def test_points_inside_footprint_are_self_returns() -> None:
-    inside = np.array([[0.0, 0.0], [HL - 0.01, HW - 0.01], [-HL, HW]])
-    np.testing.assert_array_equal(SafetyFilter().filter((0.9, 0.5, 0.5), inside), [0.9, 0.5, 0.5])
+@pytest.mark.parametrize("shape", [(0, 2), (0, 3)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64])
+def test_empty_cloud_passes_the_command_through(shape: tuple[int, int], dtype: type) -> None:
+    for command in ([0.9, 0.0, 0.0], [-0.3, -0.6, 0.4], [0.0, 0.0, 0.0]):
+        decision = SafetyFilter().filter_verbose(command, np.empty(shape, dtype=dtype))
+        np.testing.assert_array_equal(decision.command, command)
+        assert not decision.intervened
+        assert decision.nearest_m == decision.front_clearance_m == decision.left_clearance_m == math.inf
+
+
+AHEAD_OF_CENTRE = np.array([[0.2, 0.0, 0.3]])
+"""An obstacle point 0.2 m ahead of the body origin, inside the footprint, at obstacle height."""
+ROBOT_NOSE_BOX = (0.1, 0.3, -0.05, 0.05, 0.2, 0.4)
+"""A self-mask box around that point."""
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+@pytest.mark.parametrize("command", [(0.9, 0.0, 0.0), (-0.4, 0.5, -0.3), (0.0, 0.0, 0.2)])
+def test_point_inside_footprint_stops_the_robot(dims: int, command: tuple) -> None:
+    far = wall("side", 1.5)
+    points = np.vstack([AHEAD_OF_CENTRE[:, :dims], np.column_stack([far, np.full(len(far), 0.3)])[:, :dims]])
+    decision = SafetyFilter().filter_verbose(command, points)
+    np.testing.assert_array_equal(decision.command, [0.0, 0.0, 0.0])
+    assert decision.interventions == {Intervention.INSIDE_FOOTPRINT}
+    assert decision.nearest_m == 0
+    assert decision.left_clearance_m == pytest.approx(1.5)
+
+
+def test_points_on_the_footprint_edge_stop_and_ground_inside_does_not() -> None:
+    safety = SafetyFilter()
+    for touching in ([HL, 0.0], [-HL, HW], [0.1, -HW]):
+        assert safety.filter_verbose((0.9, 0.0, 0.0), np.array([touching])).interventions == {
+            Intervention.INSIDE_FOOTPRINT}
+    ground_and_overhead = np.array([[0.2, 0.0, 0.0], [0.2, 0.0, 1.0], [0.2, 0.0, np.nan]])
+    np.testing.assert_array_equal(safety.filter((0.9, 0.0, 0.0), ground_and_overhead), [0.9, 0.0, 0.0])
+    assert safety.filter_verbose((0.0, 0.0, 0.0), AHEAD_OF_CENTRE).intervened  # reported even standing still
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_self_mask_drops_the_robots_own_returns(dims: int) -> None:
+    masked = SafetyFilter(SafetyConfig(self_mask_boxes_m=((-1.0, -0.5, -1.0, 1.0, 0.0, 1.0), ROBOT_NOSE_BOX)))
+    decision = masked.filter_verbose((0.9, 0.0, 0.0), AHEAD_OF_CENTRE[:, :dims])
+    np.testing.assert_array_equal(decision.command, [0.9, 0.0, 0.0])
+    assert not decision.intervened and decision.nearest_m == math.inf
+    # The box masks only what lies in it: the same point elsewhere, or above the box, still stops.
+    for elsewhere in ([[0.2, 0.08, 0.3]], [[-0.2, 0.0, 0.3]]):
+        assert masked.filter_verbose((0.9, 0.0, 0.0), np.array(elsewhere)[:, :dims]).command[0] == 0
+    assert masked.filter((0.9, 0.0, 0.0), np.array([[0.2, 0.0, 0.5]]))[0] == 0
 
 
 def test_output_is_a_fresh_float_array() -> None:
@@ -228,6 +274,21 @@ def test_bad_config() -> None:
         SafetyConfig(critical_distance_m=0.0)
 
 
+@pytest.mark.parametrize(
+    ("box", "message"),
+    [
+        ((0.3, 0.1, -0.1, 0.1, 0.0, 0.5), r"self_mask_boxes_m\[1\]: x_min 0.3 must be < x_max 0.1"),
+        ((0.1, 0.3, 0.1, 0.1, 0.0, 0.5), r"self_mask_boxes_m\[1\]: y_min 0.1 must be < y_max 0.1"),
+        ((0.1, 0.3, -0.1, 0.1, 0.5, 0.0), r"self_mask_boxes_m\[1\]: z_min 0.5 must be < z_max 0"),
+        ((0.1, 0.3, -0.1, 0.1, 0.0, math.inf), r"self_mask_boxes_m\[1\] must be finite"),
+        ((0.1, 0.3, -0.1, 0.1), r"self_mask_boxes_m\[1\] must be 6 numbers"),
+    ],
+)
+def test_bad_self_mask_box(box: tuple, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        SafetyConfig(self_mask_boxes_m=(ROBOT_NOSE_BOX, box))
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     xy=hnp.arrays(
@@ -269,6 +330,20 @@ def random_cloud(seed: int, dims: int, n_near: int, n_far: int, wall_gap_m: floa
     return rng.permutation(np.vstack([xy, bad]))
 
 
+def inside_footprint(points: np.ndarray) -> np.ndarray:
+    """(N,) whether each row is an obstacle point (finite, in the height band) on or inside the footprint."""
+    obstacle = np.isfinite(points).all(axis=1)
+    if points.shape[1] == 3:
+        obstacle &= (points[:, 2] >= CFG.min_height_m) & (points[:, 2] <= CFG.max_height_m)
+    return obstacle & (np.abs(points[:, 0]) <= HL) & (np.abs(points[:, 1]) <= HW)
+
+
+def in_box(points: np.ndarray, box: tuple) -> np.ndarray:
+    """(N,) whether each row lies in an (x_min, x_max, y_min, y_max, z_min, z_max) box (x, y for (N, 2))."""
+    lo, hi = np.array(box[0::2])[: points.shape[1]], np.array(box[1::2])[: points.shape[1]]
+    return ((points >= lo) & (points <= hi)).all(axis=1)
+
+
 def same_decision(new: SafetyDecision, ref: reference_safety.SafetyDecision) -> None:
     np.testing.assert_array_equal(new.command, ref.command)
     assert {str(w) for w in new.interventions} == {str(w) for w in ref.interventions}
@@ -292,12 +367,21 @@ speed = st.one_of(st.just(0.0), st.floats(-1.5, 1.5))
     n_bad=st.integers(0, 5),
     command=st.tuples(speed, speed, st.one_of(st.just(0.0), st.floats(-1.0, 1.0))),
     config=st.sampled_from(REFERENCE_CONFIGS),
+    mask=st.one_of(st.none(), st.tuples(st.floats(-1.2, 0.6), st.floats(0.05, 0.6), st.floats(-0.9, 0.5),
+                                        st.floats(0.05, 0.4), st.floats(0.0, 0.4), st.floats(0.05, 0.4))),
 )
-def test_same_decisions_as_the_numpy_reference(seed: int, dims: int, n_near: int, n_far: int,
-                                               wall_gap_m: float, n_bad: int, command: tuple, config: dict) -> None:
+def test_same_decisions_as_the_numpy_reference(seed: int, dims: int, n_near: int, n_far: int, wall_gap_m: float,
+                                               n_bad: int, command: tuple, config: dict, mask: tuple | None) -> None:
+    """Where the reference saw no point inside the footprint; a self-mask box is the reference without
+    the points in it."""
     points = random_cloud(seed, dims, n_near, n_far, wall_gap_m, n_bad)
-    new = SafetyFilter(SafetyConfig(**config)).filter_verbose(command, points)
-    ref = reference_safety.SafetyFilter(reference_safety.SafetyConfig(**config)).filter_verbose(command, points)
+    boxes = () if mask is None else ((mask[0], mask[0] + mask[1], mask[2], mask[2] + mask[3], mask[4],
+                                      mask[4] + mask[5]),)
+    masked = in_box(points, boxes[0]) if boxes else np.zeros(len(points), dtype=bool)
+    points = points[masked | ~inside_footprint(points)]
+    new = SafetyFilter(SafetyConfig(**config, self_mask_boxes_m=boxes)).filter_verbose(command, points)
+    ref = reference_safety.SafetyFilter(reference_safety.SafetyConfig(**config)).filter_verbose(
+        command, points[~in_box(points, boxes[0])] if boxes else points)
     same_decision(new, ref)
 
 

@@ -5,6 +5,9 @@ It reads raw obstacle points in the body frame (x forward, y left, z up, metres)
 the command components that would bring the robot too close to an obstacle. Distances are measured
 from the footprint rectangle, not from the robot's centre. In order:
 
+0. Points inside a ``self_mask_boxes_m`` box are returns from the robot itself or its handle and are
+   dropped. Any other point on or inside the footprint is touching the robot: the command becomes a
+   full stop (forward, lateral and yaw zero, ``INSIDE_FOOTPRINT``) and the rules below do not apply.
 1. Forward speed is scaled down linearly as the nearest point in the front corridor comes from
    ``slow_distance_m`` to ``critical_distance_m``, and is zero from there on. Backward passes.
 2. Lateral motion toward a point in a side corridor nearer than ``lateral_block_distance_m`` is
@@ -19,7 +22,7 @@ from the footprint rectangle, not from the robot's centre. In order:
 
 So the filter never raises a component's magnitude nor flips its sign, except the lateral push, and
 one control period of its output never brings the footprint closer to a point already within the
-critical distance.
+critical distance (a point inside the footprint included: the robot then stands still).
 
 Most of a sweep's ~30 k points can change nothing. One numba pass over the cloud finds the three
 corridor clearances and keeps only the points that can: those within the critical distance plus the
@@ -76,6 +79,10 @@ class SafetyConfig:
     """(N, 3) points higher than this pass over the ~0.4 m tall Go2 and are ignored."""
     control_period_s: float = 1.0 / RATES.control_hz
     """How long one command is held (10 Hz control); the yaw check looks this far ahead."""
+    self_mask_boxes_m: tuple[tuple[float, float, float, float, float, float], ...] = ()
+    """Body-frame boxes (x_min, x_max, y_min, y_max, z_min, z_max) of what the LiDAR sees of the robot
+    itself and of the handle, a calibration of the real robot; points inside one (bounds included;
+    (N, 2) points by x and y only) are dropped. The simulated LiDAR does not see the robot: none."""
 
     def __post_init__(self) -> None:
         positive = ("critical_distance_m", "footprint_length_m", "footprint_width_m", "control_period_s")
@@ -91,6 +98,16 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.lateral_block_distance_m must be >= critical_distance_m")
         if not self.max_height_m > self.min_height_m:
             raise ValueError("SafetyConfig.max_height_m must exceed min_height_m")
+        for i, box in enumerate(self.self_mask_boxes_m):
+            where = f"SafetyConfig.self_mask_boxes_m[{i}]"
+            b = np.asarray(box, dtype=np.float64)
+            if b.shape != (6,):
+                raise ValueError(f"{where} must be 6 numbers (x_min, x_max, y_min, y_max, z_min, z_max), got {box!r}")
+            if not np.isfinite(b).all():
+                raise ValueError(f"{where} must be finite, got {box!r}")
+            for axis, (lo, hi) in zip("xyz", b.reshape(3, 2), strict=True):
+                if not lo < hi:
+                    raise ValueError(f"{where}: {axis}_min {lo:g} must be < {axis}_max {hi:g}")
 
 
 class Intervention(StrEnum):
@@ -106,6 +123,9 @@ class Intervention(StrEnum):
     """A translation component clamped because it approached a point inside the critical distance."""
     BLOCK_YAW = "block_yaw"
     """Yaw zeroed because turning would swing the footprint into the critical distance."""
+    INSIDE_FOOTPRINT = "inside_footprint"
+    """Full stop: a point outside the self-mask is on or inside the footprint (reported even when the
+    command was zero already)."""
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -117,9 +137,9 @@ class SafetyDecision:
     requested: np.ndarray
     """(3,) command as given."""
     interventions: frozenset[Intervention]
-    """What changed the command; empty when it passed unchanged."""
+    """What changed the command; empty when it passed unchanged (``INSIDE_FOOTPRINT`` always shows)."""
     nearest_m: float
-    """Distance from the footprint to the nearest obstacle point."""
+    """Distance from the footprint to the nearest obstacle point (0 when one is inside it)."""
     front_clearance_m: float
     """Gap from the front face to the nearest point in the front corridor."""
     left_clearance_m: float
@@ -171,8 +191,8 @@ class SafetyFilter:
     ) -> SafetyDecision:
         """Like ``filter``, with the reasons and clearances for logging and evaluation.
 
-        Rows of ``points`` with a non-finite value are dropped; so are points inside the footprint,
-        taken as returns from the robot itself. An empty cloud passes the command through.
+        Rows of ``points`` with a non-finite value are dropped, and so are points in a self-mask box.
+        An empty cloud passes the command through.
         """
         cfg = self.config
         requested = _check_command(command)
@@ -183,10 +203,15 @@ class SafetyFilter:
         # No output moves the footprint farther than this (|forward| and |lateral| only shrink, but
         # for the push), so no point farther than the critical distance plus it can change anything.
         reach_m = self._reach_m(abs(vx), max(abs(vy), push), wz)
-        front, left, right, xy, dist, normal = _scan(
-            _as_points(points), hl, hw, hw + float(cfg.corridor_margin_m), hl + float(cfg.corridor_margin_m),
-            float(cfg.min_height_m), float(cfg.max_height_m), dc + reach_m + _KEEP_SLACK_M,
+        front, left, right, inside, xy, dist, normal = _scan(
+            _as_points(points), np.array(cfg.self_mask_boxes_m, dtype=np.float64).reshape(-1, 6), hl, hw,
+            hw + float(cfg.corridor_margin_m), hl + float(cfg.corridor_margin_m), float(cfg.min_height_m),
+            float(cfg.max_height_m), dc + reach_m + _KEEP_SLACK_M,
         )
+        if inside:
+            return SafetyDecision(command=np.zeros(3), requested=requested,
+                                  interventions=frozenset({Intervention.INSIDE_FOOTPRINT}), nearest_m=0.0,
+                                  front_clearance_m=front, left_clearance_m=left, right_clearance_m=right)
 
         why: set[Intervention] = set()
         if vx > 0 and front < cfg.slow_distance_m:
@@ -249,16 +274,18 @@ def _as_points(points: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _scan(points, half_length_m, half_width_m, front_half_width_m, side_half_length_m, min_height_m, max_height_m,
-          keep_m):
-    """(front, left, right, xy, dist, normal): corridor clearances over every obstacle point, and the
-    (M, 2) obstacle points within ``keep_m`` of the footprint or about as near as the nearest, with
-    ``footprint_distance`` of them. Obstacle points are the rows with finite values, for (N, 3) within
-    the height band, outside the footprint. Every value takes the float operations NumPy takes for it
-    (``hypot`` is the C library's in both), so they are the same numbers."""
+def _scan(points, self_mask, half_length_m, half_width_m, front_half_width_m, side_half_length_m, min_height_m,
+          max_height_m, keep_m):
+    """(front, left, right, inside, xy, dist, normal): the corridor clearances over the obstacle points
+    outside the footprint, whether one is on or inside it, and the (M, 2) outside points within
+    ``keep_m`` of the footprint or about as near as the nearest, with ``footprint_distance`` of them.
+    Obstacle points are the rows with finite values, for (N, 3) within the height band, in no (K, 6)
+    ``self_mask`` box. Every value takes the float operations NumPy takes for it (``hypot`` is the C
+    library's in both), so they are the same numbers."""
     n, has_z = points.shape[0], points.shape[1] == 3
     sq = np.empty(n)
     front = left = right = nearest_sq = np.inf
+    inside = False
     for i in range(n):
         sq[i] = np.nan
         # Height first: ground returns, the most common rejection, come in runs along a sweep.
@@ -266,10 +293,11 @@ def _scan(points, half_length_m, half_width_m, front_half_width_m, side_half_len
             continue
         x, y = points[i, 0], points[i, 1]
         ax, ay = abs(x), abs(y)
-        if not (ax < np.inf and ay < np.inf):
+        if not (ax < np.inf and ay < np.inf) or _in_box(points[i], has_z, self_mask):
             continue
         gx, gy = ax - half_length_m, ay - half_width_m
         if gx <= 0 and gy <= 0:
+            inside = True
             continue
         gx, gy = max(gx, 0.0), max(gy, 0.0)
         sq[i] = gx * gx + gy * gy
@@ -297,7 +325,17 @@ def _scan(points, half_length_m, half_width_m, front_half_width_m, side_half_len
     for i in range(m):
         normal[i, 0] = (xy[i, 0] - min(max(xy[i, 0], -half_length_m), half_length_m)) / dist[i]
         normal[i, 1] = (xy[i, 1] - min(max(xy[i, 1], -half_width_m), half_width_m)) / dist[i]
-    return front, left, right, xy, dist, normal
+    return front, left, right, inside, xy, dist, normal
+
+
+@njit(cache=True)
+def _in_box(point, has_z, boxes):
+    """Whether ``point`` (x, y[, z]) lies in one of the (K, 6) boxes (x and y only without z)."""
+    for b in range(boxes.shape[0]):
+        if (boxes[b, 0] <= point[0] <= boxes[b, 1] and boxes[b, 2] <= point[1] <= boxes[b, 3]
+                and (not has_z or boxes[b, 4] <= point[2] <= boxes[b, 5])):
+            return True
+    return False
 
 
 @njit(cache=True)
