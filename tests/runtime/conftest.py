@@ -7,17 +7,11 @@ import math
 
 import pytest
 
-from milo.perception.camera import CameraIntrinsics, PinholeCamera
 from milo.perception.pipeline import PerceptionPipeline
-from milo.robot.sim import SimBackend, SimBackendConfig
-from milo.robot.sim_sensors import LidarConfig
+from milo.robot.sim import SimBackend, small_sensors
 from milo.world.scenario import load_scenario, world_from_dict
 
-SMALL = SimBackendConfig(
-    lidar=LidarConfig(azimuth_steps=360, rings=24),
-    camera=PinholeCamera(intrinsics=CameraIntrinsics(width_px=300, height_px=134, fx_px=150.0, fy_px=150.0,
-                                                     cx_px=150.0, cy_px=67.0)),
-)
+SMALL = small_sensors()
 
 
 def straight_world(**extra):

@@ -16,9 +16,10 @@ evaluation measures against the policy:
 - it knows nothing about the handler.
 
 Beyond the paper it honours the handler's turn request (DESIGN.md): while a turn is pending, the
-extreme candidate on the requested side wins wherever it is fully walkable (a branch of a
-junction; the milder candidates do not count, as a wide straight path leaves them free), and the
-request counts as taken from then on.
+extreme candidate on the requested side wins wherever it is walkable to within ``turn_max_cost``
+(a branch of a junction; the milder candidates do not count, as a wide straight path leaves them
+free), and the request counts as taken from then on. While a turn is pending the tracker checks
+for that opening at every step, not only when it replans.
 """
 
 from __future__ import annotations
@@ -90,6 +91,14 @@ class CostmapConfig:
     its blind zone until the time limit, which measures nothing about the handler."""
     cost_levels: int = 20
     """Costs are quantised to this many levels, so near-equal candidates tie as the paper's do."""
+    turn_max_cost: float = 0.15
+    """A pending turn takes its side's extreme candidate when at most this share of it is untraversable:
+    its last part ends 1.7 m to the side, beyond every path's edge (the widest, 3 m, leaves it 0.25
+    untraversable), so only a branch opens it this far."""
+    turn_complete_rad: float = 1.2
+    """A turn once taken goes on (the most extreme open candidate of its side wins) until the heading has
+    changed by this much; otherwise the straight candidate, free again halfway through the turn, would
+    pull the robot back onto the path it left."""
 
     def __post_init__(self) -> None:
         if len(self.chord_angles_rad) != len(CANDIDATES):
@@ -188,10 +197,11 @@ class CostmapPlanner:
         return next(CANDIDATES.index(n) for n in TIE_ORDER if levels[CANDIDATES.index(n)] == best)
 
     def plan(self, walkable: np.ndarray, speed_mps: float,
-             turn: Literal["none", "left", "right"] = "none") -> CostmapDecision:
+             turn: Literal["none", "left", "right"] = "none", turning: bool = False) -> CostmapDecision:
         """Choose a candidate on ``walkable`` (BEV frame, bool) and pure-pursue its goal point at a
         walking speed ``speed_mps``; a pending ``turn`` takes its side's extreme candidate where that
-        one is fully walkable."""
+        one is open (``turn_max_cost``), and a turn under way (``turning``) the most extreme open one
+        of its side."""
         first_bad = self._first_bad(walkable)
         costs = 1.0 - first_bad / self.config.samples
         if (first_bad < self._usable_from).all():
@@ -200,12 +210,20 @@ class CostmapPlanner:
         k = self.choose(costs)
         taken = False
         if turn != "none":
-            side = CANDIDATES.index(TURN_CANDIDATES[turn])
-            if np.round(costs[side] * self.config.cost_levels) == 0:
-                k, taken = side, True
+            side = [TURN_CANDIDATES[turn], turn] if turning else [TURN_CANDIDATES[turn]]
+            open_ = [CANDIDATES.index(n) for n in side if costs[CANDIDATES.index(n)] <= self.config.turn_max_cost]
+            if open_:
+                k, taken = open_[0], True
         goal = self.curves[k, self._goal_index[k]]
         return CostmapDecision(choice=CANDIDATES[k], costs=costs, goal_body_m=goal,
                                command=self.track(goal, speed_mps), turn_taken=taken)
+
+    def _turn_open(self, costs: np.ndarray, turn: Literal["left", "right"]) -> bool:
+        return bool(costs[CANDIDATES.index(TURN_CANDIDATES[turn])] <= self.config.turn_max_cost)
+
+    def turn_open(self, walkable: np.ndarray, turn: Literal["left", "right"]) -> bool:
+        """Whether ``walkable`` opens the branch a pending ``turn`` would take."""
+        return self._turn_open(self.costs(walkable), turn)
 
     def track(self, goal_body_m: np.ndarray, speed_mps: float) -> np.ndarray:
         """Pure pursuit: the arc through the goal point has curvature 2 y / d^2; the speed drops as far
@@ -234,22 +252,33 @@ class CostmapTracker:
         self.last: CostmapDecision | None = None
         self.turn_taken = False
         """Whether the last ``step`` committed to the pending turn request."""
+        self.turning: tuple[Literal["left", "right"], float] | None = None
+        """The side and start heading of a turn under way."""
 
     def reset(self) -> None:
         self.goal_world_m = None
         self.last = None
         self.turn_taken = False
+        self.turning = None
 
     def step(self, walkable: np.ndarray, pose: np.ndarray, speed_mps: float,
              turn: Literal["none", "left", "right"] = "none") -> np.ndarray:
         """(3,) command for a walkable BEV mask (camera view) seen at odom ``pose`` (x, y, yaw) and a
-        pending ``turn`` request (see ``turn_taken``)."""
+        pending ``turn`` request (see ``turn_taken``). While a turn is pending or under way it replans
+        at every step."""
         cfg = self.planner.config
         goal = None if self.goal_world_m is None else world_to_body(pose, self.goal_world_m)
         self.turn_taken = False
-        if goal is None or goal[0] <= 0.0 or float(np.hypot(*goal)) < cfg.replan_within_m:
-            self.last = self.planner.plan(walkable, speed_mps, turn)
-            self.turn_taken = self.last.turn_taken
+        if self.turning is not None and abs(math.remainder(pose[2] - self.turning[1], 2 * math.pi)) \
+                >= cfg.turn_complete_rad:
+            self.turning = None
+        side = self.turning[0] if self.turning is not None else turn
+        replan_for_turn = self.turning is not None or (turn != "none" and self.planner.turn_open(walkable, turn))
+        if replan_for_turn or goal is None or goal[0] <= 0.0 or float(np.hypot(*goal)) < cfg.replan_within_m:
+            self.last = self.planner.plan(walkable, speed_mps, side, turning=self.turning is not None)
+            if self.last.turn_taken and self.turning is None:
+                self.turning = (side, float(pose[2]))
+                self.turn_taken = True
             turning = self.last.choice == TURN_IN_PLACE
             self.goal_world_m = None if turning else body_to_world(pose, self.last.goal_body_m)
             return self.last.command

@@ -70,6 +70,21 @@ class SimBackendConfig:
                 raise ValueError(f"SimBackendConfig.{name} must be a positive number, got {v!r}")
 
 
+def small_sensors() -> SimBackendConfig:
+    """A coarse LiDAR (360 x 24 rays) and a 300 x 134 camera: a simulated second costs a few times less,
+    for quick checks, tests and slow machines (perception is coarser too)."""
+    from milo.perception.camera import CameraIntrinsics
+
+    return SimBackendConfig(
+        lidar=LidarConfig(azimuth_steps=360, rings=24),
+        camera=PinholeCamera(intrinsics=CameraIntrinsics(width_px=300, height_px=134, fx_px=150.0, fy_px=150.0,
+                                                         cx_px=150.0, cy_px=67.0)))
+
+
+SENSOR_SETS = {"full": SimBackendConfig, "small": small_sensors}
+"""``milo guide --sensors`` choices."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class TruthSample:
     """The simulator's state after one physics step: what evaluation scores the run on."""
@@ -139,6 +154,7 @@ class SimBackend(RobotBackend):
                                   camera=cfg.camera, scene=cfg.scene)
         self._lock = threading.Lock()
         self._t = 0.0
+        self._steps = 0
         self._command = np.zeros(3)
         self._command_t = -math.inf
         self._twist = np.zeros(3)
@@ -214,7 +230,8 @@ class SimBackend(RobotBackend):
                           tw[1] / lim.max_lateral_mps, tw[2] / lim.max_yaw_radps], -1.0, 1.0)
         self._twist = self.env.action_to_twist(action[None].astype(np.float32))[0]
         _, _, terminated, truncated, info = self.env.step(action[None].astype(np.float32))
-        self._t = float(info["t_s"][0])
+        self._steps += 1
+        self._t = round(self._steps * dt, 9)
         goal = bool(info["goal_reached"][0])
         self._record_truth(goal=goal, collisions=info["collisions"][0])
         if terminated[0] or truncated[0]:

@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 SCHEMA = "milo.guide/1"
 
 
@@ -126,6 +128,7 @@ def _guide(args: argparse.Namespace) -> int:
     from milo.eval.metrics import summarize
     from milo.eval.sil import poses, score_sim_run
     from milo.robot.base import BackendError, RealClock, SimClock, backend_class
+    from milo.robot.sim import SENSOR_SETS
     from milo.runtime.movie import MovieSink
     from milo.runtime.record import Recorder
     from milo.runtime.session import run_session
@@ -152,7 +155,8 @@ def _guide(args: argparse.Namespace) -> int:
     failed = False
     for name, world in worlds:
         for e in range(episodes_per):
-            backend = backend_cls(world, seed=args.seed, episode=e, clock=RealClock() if realtime else SimClock())
+            backend = backend_cls(world, seed=args.seed, episode=e, clock=RealClock() if realtime else SimClock(),
+                                  config=SENSOR_SETS[args.sensors]())
             speed = args.speed or backend.world.speed_mps
             cfg = _session_config(args, speed)
             sinks: list[Any] = []
@@ -161,6 +165,16 @@ def _guide(args: argparse.Namespace) -> int:
                 sinks.append(movie)
             recorder = None
             rec_path = _record_path(record_base, name, e, single)
+            view = None
+            if args.view:
+                from milo.runtime.view import LiveView, ViewUnavailableError
+
+                try:
+                    view = LiveView(port=args.view_port).start()
+                except (ViewUnavailableError, OSError, RuntimeError) as e:
+                    raise UsageError(f"--view: {e}") from e
+                print(f"live view: open Foxglove and connect to {view.url}", file=sys.stderr)
+                sinks.append(view)
             if not args.no_record:
                 recorder = Recorder(rec_path).start()
                 recorder.config({"command": "milo guide", "argv": sys.argv[1:], "starts_paused": backend.starts_paused,
@@ -176,8 +190,9 @@ def _guide(args: argparse.Namespace) -> int:
                                      on_step=status)
             finally:
                 status.close()
-                if recorder is not None:
-                    recorder.close()
+                for sink in (recorder, view):
+                    if sink is not None:
+                        sink.close()
             record = {"scenario": name, "episode": e, "seed": args.seed, "status": "ok" if result.error is None
                       else "error", **score_sim_run(backend, result.runtime.interventions),
                       "poses": poses(backend), **result.to_json(),
@@ -201,6 +216,75 @@ def _guide(args: argparse.Namespace) -> int:
     json_path.write_text(json.dumps(report, indent=1, default=float) + "\n")
     print(f"success {summary['success_rate']:.2f} over {summary['episodes']} episodes -> {json_path}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def compare_commands(recorded: list[Any], new: list[tuple[float, float, float, float]]) -> dict[str, Any] | None:
+    """How a replay's commands (after the filter) differ from the recorded ones at the same instants."""
+    if not recorded or not new:
+        return None
+    t_rec = np.array([c.t_s for c in recorded])
+    sent_rec = np.array([c.sent for c in recorded], dtype=np.float64)
+    new_arr = np.asarray(new, dtype=np.float64)
+    k = np.clip(np.searchsorted(t_rec, new_arr[:, 0]), 0, len(t_rec) - 1)
+    k0 = np.clip(k - 1, 0, len(t_rec) - 1)
+    k = np.where(np.abs(t_rec[k0] - new_arr[:, 0]) < np.abs(t_rec[k] - new_arr[:, 0]), k0, k)
+    diff = np.abs(new_arr[:, 1:] - sent_rec[k])
+    names = ("forward_mps", "lateral_mps", "yaw_radps")
+    return {"steps": len(new_arr),
+            "mean_abs_diff": {n: float(diff[:, i].mean()) for i, n in enumerate(names)},
+            "max_abs_diff": {n: float(diff[:, i].max()) for i, n in enumerate(names)},
+            "share_forward_differs_by_0.05": float((diff[:, 0] > 0.05).mean())}
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from milo.robot.base import RealClock
+    from milo.robot.replay import ReplayBackend
+    from milo.runtime.record import Recorder
+    from milo.runtime.recording import RecordingError, read_recording
+    from milo.runtime.session import SessionConfig, run_session
+
+    try:
+        recording = read_recording(args.recording)
+    except (RecordingError, OSError) as e:
+        raise UsageError(str(e)) from e
+    for w in recording.warnings:
+        print(f"milo replay: warning: {w}", file=sys.stderr)
+    if not recording.odometry:
+        raise UsageError(f"{args.recording}: the recording holds no odometry, nothing to replay")
+    controller = _controller(args.controller, args.policy)
+    template = _pipeline(args)
+    backend = ReplayBackend(recording, clock=RealClock() if args.realtime else None)
+    speed = float(recording.config.get("speed_mps", 0.9))
+    sinks: list[Any] = []
+    recorder = None
+    if args.record:
+        recorder = Recorder(args.record).start()
+        recorder.config({"command": "milo replay", "argv": sys.argv[1:], "source": str(args.recording),
+                         "starts_paused": backend.starts_paused, "backend": backend.describe(),
+                         "controller": controller.describe(), "speed_mps": speed})
+        sinks.append(recorder)
+    duration = recording.odometry[-1].stamp_s - backend.clock.now()
+    status = _Status(Path(args.recording).name, duration, not args.quiet)
+    try:
+        result = run_session(backend, controller, _fresh_pipeline(template),
+                             SessionConfig(speed_mps=speed, auto_resume_s=None), sinks=tuple(sinks), on_step=status)
+    finally:
+        status.close()
+        if recorder is not None:
+            recorder.close()
+    report = {"schema": "milo.replay/1", "recording": str(args.recording), "warnings": recording.warnings,
+              "truncated": recording.truncated, "recorded_controller": recording.config.get("controller"),
+              "controller": controller.describe(), **result.to_json(),
+              "compared_with_recorded": compare_commands(recording.commands, result.runtime.commands)}
+    text = json.dumps(report, indent=1, default=float)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text + "\n")
+    cmp = report["compared_with_recorded"]
+    print(f"replayed {result.duration_s:.1f} s in {result.wall_s:.1f} s; {len(result.runtime.stops)} stops"
+          + (f"; forward differs from the recording by {cmp['mean_abs_diff']['forward_mps']:.3f} m/s on average"
+             if cmp else "") + (f" -> {args.json}" if args.json else ""), file=sys.stderr)
+    return 1 if result.error is not None else 0
 
 
 def _run(func: Any, args: argparse.Namespace) -> int:
@@ -241,11 +325,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     speed.add_argument("--realtime", action="store_true", help="run on the real clock with threads")
     speed.add_argument("--fast", action="store_true", help="simulated clock, as fast as possible (default)")
     p.add_argument("--duration-s", type=float, default=None, help="end each episode after this many seconds")
+    p.add_argument("--sensors", default="full", choices=["full", "small"],
+                   help="sim backend's synthetic sensors: full (Go2-like) or small (coarse, a few times cheaper)")
     p.add_argument("--inject", action="append", default=[], metavar="FAULT@T_S[+D_S]",
                    help="inject a fault at T_S seconds (repeatable), e.g. lidar_stale@5, crash:policy@3+0.5")
     p.add_argument("--record", default=None, help="MCAP recording path (default: OUT/guide.mcap)")
     p.add_argument("--no-record", action="store_true", help="do not record")
     p.add_argument("--no-movie", action="store_true", help="do not write OUT/guide.gif")
+    p.add_argument("--view", action="store_true",
+                   help="live view on a Foxglove WebSocket server (the [view] extra); connect Foxglove to it")
+    p.add_argument("--view-port", type=int, default=8765, help="port of the live view's server (on 127.0.0.1)")
     p.add_argument("--out", default="out/guide", help="output folder")
     _common(p)
     p.set_defaults(func=lambda a: _run(_guide, a))
+
+    r = sub.add_parser("replay", help="play a recording through the onboard stack (re-perceive, re-decide, compare)")
+    r.add_argument("recording", help="an MCAP file written by milo guide (a file cut short by a crash is recovered)")
+    r.add_argument("--realtime", action="store_true", help="original timing on the real clock (default: as fast "
+                   "as possible on the recording's own time line)")
+    r.add_argument("--fast", action="store_true", help="as fast as possible (the default)")
+    r.add_argument("--record", default=None, help="record the replay's own run to this MCAP file")
+    _common(r)
+    r.set_defaults(func=lambda a: _run(_replay, a))

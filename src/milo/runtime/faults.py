@@ -147,8 +147,9 @@ class FaultInjector:
             if r.injection.fault == "disconnect":
                 self._detect(r, r.start_s)
             else:
-                age_limit = self.stale.for_stream(stream)
-                self._detect(r, r.start_s if frozen is None else max(r.start_s, frozen.stamp_s + age_limit))
+                at = r.start_s if frozen is None else max(r.start_s, frozen.stamp_s + self.stale.for_stream(stream))
+                if at < r.end_s:  # a freeze shorter than the stream's bound is never a fault
+                    self._detect(r, at)
             return frozen
         self._last[stream] = message
         if message is None:

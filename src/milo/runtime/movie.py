@@ -1,6 +1,6 @@
 """A movie of a run (``milo guide``'s GIF): what the robot saw and what it did, one frame per BEV.
 
-Each frame: the camera image with the walkable mask (green) and detections (boxes), the fused BEV
+Each frame: the camera image with the walkable mask (blue tint) and detections (boxes), the fused BEV
 the controller received, and a status line (time, mode, walking speed, turn request, the command
 sent). A runtime sink: it only keeps small copies, so it never slows the loops.
 """
@@ -19,6 +19,8 @@ from milo.spec import colorize
 CAMERA_WIDTH_PX = 360
 """Width of the camera panel (the 900 x 400 frame scaled down)."""
 STATUS_H_PX = 36
+WALKABLE_TINT = (60, 140, 255)
+"""Blue tint over the camera pixels segmented walkable (the simulated grass is green)."""
 
 
 class MovieSink:
@@ -41,7 +43,7 @@ class MovieSink:
         mask = cv2.resize(analysis.segmentation.mask.astype(np.uint8), small.shape[1::-1],
                           interpolation=cv2.INTER_NEAREST).astype(bool)
         out = small.copy()
-        out[mask] = (0.6 * out[mask] + 0.4 * np.array([40, 220, 40])).astype(np.uint8)
+        out[mask] = (0.55 * out[mask] + 0.45 * np.array(WALKABLE_TINT)).astype(np.uint8)
         k = CAMERA_WIDTH_PX / w
         for d in analysis.detections:
             u0, v0, u1, v1 = (int(round(c * k)) for c in d.box_px)

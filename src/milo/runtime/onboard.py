@@ -127,6 +127,9 @@ class Runtime:
         """Safety filter interventions at every control step."""
         self.latencies_s: list[float] = []
         """Per new sweep: from its stamp to the first command computed from a BEV containing it."""
+        self.command_delays_s: list[float] = []
+        """Per new controller command: from its computation to the first control step that sent it."""
+        self._last_used_command_s = -math.inf
         self.errors: list[str] = []
         """Exceptions caught in the loops (each also a fault)."""
         self.controller.reset()
@@ -387,6 +390,9 @@ class Runtime:
             else:
                 self.clear("command_stale", now_s)
                 requested = command.twist
+                if command.t_s > self._last_used_command_s:
+                    self._last_used_command_s = command.t_s
+                    self.command_delays_s.append(self.clock.now() - command.t_s)
                 pose, _ = self.pose_at(now_s)
                 pts = self._near_points
                 body = np.column_stack([world_to_body(pose, pts[:, :2]), pts[:, 2]]) if len(pts) else pts

@@ -272,6 +272,42 @@ Encoded = list[tuple[str, dict[str, Any]]]
 """(topic, message) pairs one recording call produces, all at the call's stamp."""
 
 
+class McapOutput:
+    """The recorder's MCAP file: schemas and channels registered on first use, chunks flushed on demand."""
+
+    def __init__(self, path: Path, chunk_size_bytes: int, compress: bool) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(path, "wb")  # noqa: SIM115 -- closed by close()
+        self._writer = Writer(self._file, chunk_size=chunk_size_bytes,
+                              compression=CompressionType.ZSTD if compress else CompressionType.NONE)
+        self._writer.start(library=f"milo ({FORMAT})")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+
+    def write(self, topic: str, schema_name: str, t_ns: int, data: bytes) -> None:
+        if topic not in self._channels:
+            if schema_name not in self._schemas:
+                self._schemas[schema_name] = self._writer.register_schema(
+                    schema_name, SchemaEncoding.JSONSchema, dumps(SCHEMAS[schema_name]))
+            self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON,
+                                                                  self._schemas[schema_name])
+        self._writer.add_message(self._channels[topic], log_time=t_ns, publish_time=t_ns, data=data)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def finish(self) -> None:
+        self._writer.finish()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class Recorder:
     """Records one run into ONE MCAP file at ``path``; see the module docstring.
 
@@ -403,17 +439,17 @@ class Recorder:
     # -- lifecycle ---------------------------------------------------------------------------
 
     def start(self) -> Recorder:
-        """Create the file and start the writer thread."""
+        """Open the output (create the file) and start the writer thread."""
         if self._thread is not None:
             raise RuntimeError(f"recorder {self.path} already started")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        f = open(self.path, "wb")  # noqa: SIM115 -- owned by the writer thread, closed there
-        writer = Writer(f, chunk_size=self.chunk_size_bytes,
-                        compression=CompressionType.ZSTD if self.compress else CompressionType.NONE)
-        writer.start(library=f"milo ({FORMAT})")
-        self._thread = threading.Thread(target=self._run, args=(f, writer), name="milo-recorder", daemon=True)
+        out = self._open_output()
+        self._thread = threading.Thread(target=self._run, args=(out,), name="milo-recorder", daemon=True)
         self._thread.start()
         return self
+
+    def _open_output(self) -> McapOutput:
+        """Where the writer thread writes: the MCAP file at ``path`` (a live view overrides this)."""
+        return McapOutput(self.path, self.chunk_size_bytes, self.compress)
 
     def close(self) -> None:
         """Drain the queue, write the counts and the summary, close the file; safe to call twice.
@@ -437,21 +473,13 @@ class Recorder:
 
     # -- writer thread -----------------------------------------------------------------------
 
-    def _run(self, f: Any, writer: Writer) -> None:
-        channels: dict[str, int] = {}
-        schemas: dict[str, int] = {}
+    def _run(self, sink: McapOutput) -> None:
         written: Counter[str] = Counter()
         errors: Counter[str] = Counter()
         last_t_s = 0.0
 
         def write(topic: str, t_s: float, msg: dict[str, Any]) -> None:
-            if topic not in channels:
-                name = TOPICS.get(topic, "milo.Json")
-                if name not in schemas:
-                    schemas[name] = writer.register_schema(name, SchemaEncoding.JSONSchema, dumps(SCHEMAS[name]))
-                channels[topic] = writer.register_channel(topic, MessageEncoding.JSON, schemas[name])
-            ns = to_ns(t_s)
-            writer.add_message(channels[topic], log_time=ns, publish_time=ns, data=dumps(msg))
+            sink.write(topic, TOPICS.get(topic, "milo.Json"), to_ns(t_s), dumps(msg))
 
         deadline: float | None = None
         try:
@@ -467,7 +495,7 @@ class Recorder:
                     topic, t_s, payload = item
                     try:
                         if topic == "/config":
-                            writer.add_metadata(METADATA_NAME, {"format": FORMAT, "config": dumps(payload).decode()})
+                            sink.metadata(METADATA_NAME, {"format": FORMAT, "config": dumps(payload).decode()})
                         out = self._encoders[topic](t_s, payload) if topic in self._encoders else [(topic, payload)]
                         for t, msg in out:
                             write(t, t_s, msg)
@@ -481,15 +509,13 @@ class Recorder:
                     if deadline is None:
                         deadline = time.monotonic() + self.flush_interval_s
                 if deadline is not None and time.monotonic() >= deadline:
-                    writer.flush()
+                    sink.flush()
                     deadline = None
             with self._lock:
                 dropped = dict(self._dropped)
             write("/recorder/stats", last_t_s, {"messages": dict(written), "dropped": dropped,
                                                 "encode_errors": dict(errors), "writer_cpu_s": time.thread_time()})
-            writer.finish()
-            f.flush()
-            os.fsync(f.fileno())
+            sink.finish()
         except BaseException as e:  # a failing disk must not block the callers: keep draining, report at close
             self._failure = e
             log.error("recorder %s failed: %s; recording stopped", self.path, e)
@@ -497,7 +523,7 @@ class Recorder:
                 with self._lock:
                     self._dropped[item[0]] += 1
         finally:
-            f.close()
+            sink.close()
 
     # -- encoders: (stamp, queued payload) -> messages ---------------------------------------
 

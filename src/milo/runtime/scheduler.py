@@ -103,7 +103,8 @@ class SimScheduler:
         clock = backend.clock
         t = clock.now()
         loops = rt.loops()
-        due = {name: t for name, _, trigger in loops if trigger is None}
+        slot = {name: 0 for name, _, trigger in loops if trigger is None}
+        due = dict.fromkeys(slot, t)
         seen = {name: -math.inf for name, _, trigger in loops if trigger is not None}
         eps = 1e-9
         while not (done is not None and done()):
@@ -121,8 +122,9 @@ class SimScheduler:
                     seen[name] = msg.stamp_s
                 elif due[name] > now + eps:
                     continue
-                else:
-                    due[name] += period * max(1, math.floor((now - due[name]) / period + eps) + 1)
+                else:  # slots count from the start, so due times do not drift by float round-off
+                    slot[name] = max(slot[name] + 1, math.floor((now - t) / period + eps) + 1)
+                    due[name] = round(t + slot[name] * period, 9)
                 _timed(rt, self.stats[name], now)
             if on_step is not None:
                 on_step(now)

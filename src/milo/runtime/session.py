@@ -53,7 +53,6 @@ class SessionResult:
 
     def to_json(self) -> dict[str, Any]:
         rt = self.runtime
-        lat = np.asarray(rt.latencies_s)
         return {
             "duration_s": self.duration_s,
             "wall_s": self.wall_s,
@@ -64,11 +63,16 @@ class SessionResult:
             "faults": self.injections,
             "loop_errors": rt.errors[:50],
             "loops": self.stats,
-            "lidar_to_command_latency_s": {f"p{q}": float(np.percentile(lat, q)) for q in (50, 95, 99)}
-            if len(lat) else None,
+            "lidar_to_command_latency_s": _percentiles(rt.latencies_s),
+            "command_to_send_delay_s": _percentiles(rt.command_delays_s),
             "final_mode": rt.mode.value,
             "error": self.error,
         }
+
+
+def _percentiles(values: list[float]) -> dict[str, float] | None:
+    """p50 / p95 / p99 of a sample (None when empty)."""
+    return {f"p{q}": float(np.percentile(values, q)) for q in (50, 95, 99)} if values else None
 
 
 def _injection_results(injector: FaultInjector, runtime: Runtime) -> list[dict[str, Any]]:
