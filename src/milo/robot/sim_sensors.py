@@ -1,15 +1,26 @@
 """Synthetic sensors of the ``sim`` backend: a scenario world seen by a Go2's LiDAR, front camera and
 handle encoders, so the onboard perception runs closed-loop without hardware.
 
-Both sensors ray-cast the same scene (numba kernel ``cast_rays``): the flat ground z = 0 coloured
-by the world's raster (walkable / off-road), walls as the raster's wall cells extruded to
-``wall_height_m``, box and cylinder obstacles with their heights, pedestrians as upright
-cylinders (radius of the track, 1.7 m tall). Everything is deterministic under the seed.
+Both sensors ray-cast the same scene: the flat ground z = 0 coloured by the world's raster
+(walkable / off-road), walls as the raster's wall cells extruded to ``wall_height_m``, box and
+cylinder obstacles with their heights, pedestrians as upright cylinders (the track's radius and
+height), on their tracks or wherever the caller's simulator has moved them. Everything is
+deterministic under the seed.
+
+Every surface is a vertical prism on the ground, so what a ray meets depends on its vertical
+half-plane (a "column": origin and horizontal direction) and its elevation. ``trace_columns``
+marches each column once through the wall raster (the first wall cell is the only one a ray from
+below the wall tops can meet) and lists the primitives its footprint crosses; the rays of that
+column are then resolved in closed form. The LiDAR's 64 rings share their column; the camera's
+pixels share columns binned by azimuth, a quarter of a pixel wide. The camera's colours, texture,
+shading and noise are computed in the same kernel, straight into the 8-bit image.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import statistics
 from dataclasses import dataclass, field
 
 import cv2
@@ -24,7 +35,7 @@ from milo.world.model import World
 from milo.world.raster import MapRaster, rasterize
 
 HIT_NONE, HIT_GROUND, HIT_WALL, HIT_BOX, HIT_CYLINDER, HIT_PEDESTRIAN = range(6)
-"""Kinds of surface a ray can end on (``cast_rays`` output)."""
+"""Kinds of surface a ray can end on (``SimSensors._cast`` output)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,11 +71,13 @@ class SceneConfig:
     """Heights and colours of the synthetic scene."""
 
     wall_height_m: float = 2.0
-    """Walls are the raster's wall cells extruded to this height."""
+    """Walls are the raster's wall cells extruded to this height (above both sensors)."""
     camera_max_range_m: float = 12.0
     """Camera rays that hit nothing closer see the sky."""
     image_noise_std: float = 3.0
     """Standard deviation of the per-pixel sensor noise, in 8-bit levels."""
+    camera_column_step_rad: float = 5e-4
+    """Azimuth bin of the camera's wall columns (1/4.5 of a 2.2 mrad pixel: wall edges move < 0.12 px)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,10 +96,6 @@ class HandleSensorConfig:
     """Handle elevation when the scenario leaves it open."""
 
 
-def _ensure_2d(a: np.ndarray, cols: int) -> np.ndarray:
-    return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, cols))
-
-
 @njit(cache=True, inline="always")
 def _wall_at(grid, ox, oy, inv_res, x, y):
     j = int(math.floor((x - ox) * inv_res))
@@ -97,30 +106,87 @@ def _wall_at(grid, ox, oy, inv_res, x, y):
 
 
 @njit(cache=True, parallel=True)
-def cast_rays(origins, dirs, max_range, grid, wall_dist, gox, goy, gres, wall_h, boxes, cylinders, out_t, out_kind,
-              out_id, out_n):
-    """First hit along each ray: distance ``out_t``, surface kind (``HIT_*``), primitive index and the
-    horizontal surface normal ``out_n`` (N, 2) for shading.
-
-    ``boxes`` (B, 6): cx, cy, yaw, half length, half width, height. ``cylinders`` (C, 5): cx, cy,
-    radius, height, is_pedestrian. ``dirs`` must be unit vectors. Walls are found by marching the
-    raster with steps as long as ``wall_dist`` (metres from each cell to the nearest wall cell) allows.
-    """
-    n = dirs.shape[0]
+def trace_columns(ox, oy, ux, uy, rmax, grid, wall_dist, gox, goy, gres, boxes, cylinders, margin, out_rwall,
+                  out_cand, out_ncand):
+    """Per column m (origin ``ox, oy``, horizontal unit direction ``ux, uy``): the horizontal distance
+    ``out_rwall`` to the first wall cell within ``rmax`` (inf if none) and the primitives whose
+    footprint, grown by ``margin``, it crosses: ``out_cand[m, :out_ncand[m]]`` (boxes 0..B-1, then
+    cylinders B + q). Walls are found by marching the raster with steps as long as ``wall_dist``
+    (metres from each cell to the nearest wall cell) allows, then bisecting the crossing."""
     inv_res = 1.0 / gres
-    for k in prange(n):
-        px, py, pz = origins[k, 0], origins[k, 1], origins[k, 2]
-        dx, dy, dz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
-        best = max_range
-        kind = 0
-        idx = -1
-        nx, ny = 0.0, 0.0
-        if dz < -1e-9:
-            tg = -pz / dz
-            if tg < best:
-                best, kind = tg, 1
-        for b in range(boxes.shape[0]):
-            c, s = math.cos(boxes[b, 2]), math.sin(boxes[b, 2])
+    nb = boxes.shape[0]
+    step = 0.5 * gres
+    for m in prange(ox.shape[0]):
+        px, py, dx, dy = ox[m], oy[m], ux[m], uy[m]
+        rw = math.inf
+        r = 0.5 * step
+        while r < rmax:
+            j = int(math.floor((px + r * dx - gox) * inv_res))
+            i = int(math.floor((py + r * dy - goy) * inv_res))
+            if i < 0 or j < 0 or i >= grid.shape[0] or j >= grid.shape[1]:
+                break
+            clear = wall_dist[i, j] - 1.5 * gres
+            if clear > 0.0:
+                r += max(clear, step)
+                continue
+            if grid[i, j] == 2:
+                lo, hi = max(r - step, 0.0), r
+                for _ in range(8):
+                    mid = 0.5 * (lo + hi)
+                    if _wall_at(grid, gox, goy, inv_res, px + mid * dx, py + mid * dy):
+                        hi = mid
+                    else:
+                        lo = mid
+                rw = hi
+                break
+            r += step
+        out_rwall[m] = rw
+        n = 0
+        for b in range(nb):
+            c, s = boxes[b, 6], boxes[b, 7]
+            rx, ry = px - boxes[b, 0], py - boxes[b, 1]
+            lx, ly = c * rx + s * ry, -s * rx + c * ry
+            ldx, ldy = c * dx + s * dy, -s * dx + c * dy
+            tn, tf = 0.0, rmax
+            for a in range(2):
+                o, d, h = (lx, ldx, boxes[b, 3] + margin) if a == 0 else (ly, ldy, boxes[b, 4] + margin)
+                if abs(d) < 1e-12:
+                    if abs(o) > h:
+                        tn = math.inf
+                    continue
+                t1, t2 = (-h - o) / d, (h - o) / d
+                tn = max(tn, min(t1, t2))
+                tf = min(tf, max(t1, t2))
+            if tn <= tf:
+                out_cand[m, n] = b
+                n += 1
+        for q in range(cylinders.shape[0]):
+            rx, ry = cylinders[q, 0] - px, cylinders[q, 1] - py
+            along = min(max(rx * dx + ry * dy, 0.0), rmax)
+            ex, ey = rx - along * dx, ry - along * dy
+            rr = cylinders[q, 2] + margin
+            if ex * ex + ey * ey <= rr * rr:
+                out_cand[m, n] = nb + q
+                n += 1
+        out_ncand[m] = n
+
+
+@njit(cache=True, inline="always")
+def _first_hit(px, py, pz, dx, dy, dz, best, rwall, wall_h, cand, ncand, boxes, cylinders):
+    """(t, kind, primitive index, normal x, normal y) of the first surface along one unit ray of a
+    column traced by ``trace_columns``; ``best`` is the range limit. A pedestrian's index is its track."""
+    kind = HIT_NONE
+    idx = -1
+    nx, ny = 0.0, 0.0
+    if dz < -1e-9:
+        tg = -pz / dz
+        if tg < best:
+            best, kind = tg, HIT_GROUND
+    nb = boxes.shape[0]
+    for m in range(ncand):
+        b = cand[m]
+        if b < nb:
+            c, s = boxes[b, 6], boxes[b, 7]
             rx, ry = px - boxes[b, 0], py - boxes[b, 1]
             lx, ly = c * rx + s * ry, -s * rx + c * ry
             ldx, ldy = c * dx + s * dy, -s * dx + c * dy
@@ -145,7 +211,7 @@ def cast_rays(origins, dirs, max_range, grid, wall_dist, gox, goy, gres, wall_h,
                     tn, axis = t1, a
                 tf = min(tf, t2)
             if ok and tn <= tf and 1e-6 < tn < best:
-                best, kind, idx = tn, 3, b
+                best, kind, idx = tn, HIT_BOX, b
                 if axis == 0:
                     sg = -1.0 if ldx > 0 else 1.0
                     nx, ny = sg * c, sg * s
@@ -154,71 +220,157 @@ def cast_rays(origins, dirs, max_range, grid, wall_dist, gox, goy, gres, wall_h,
                     nx, ny = -sg * s, sg * c
                 else:
                     nx, ny = 0.0, 0.0
-        for q in range(cylinders.shape[0]):
-            r = cylinders[q, 2]
-            rx, ry = px - cylinders[q, 0], py - cylinders[q, 1]
-            a2 = dx * dx + dy * dy
-            b2 = 2.0 * (rx * dx + ry * dy)
-            c2 = rx * rx + ry * ry - r * r
-            disc = b2 * b2 - 4.0 * a2 * c2
-            if a2 < 1e-12 or disc < 0.0:
-                continue
-            t = (-b2 - math.sqrt(disc)) / (2.0 * a2)
-            if 1e-6 < t < best:
-                z = pz + t * dz
-                if 0.0 <= z <= cylinders[q, 3]:
-                    best, idx = t, q
-                    kind = 5 if cylinders[q, 4] > 0.5 else 4
-                    nx, ny = (rx + t * dx) / r, (ry + t * dy) / r
-                elif z > cylinders[q, 3] and dz < 0.0:
-                    tc = (cylinders[q, 3] - pz) / dz
-                    hx, hy = rx + tc * dx, ry + tc * dy
-                    if 1e-6 < tc < best and hx * hx + hy * hy <= r * r:
-                        best, idx = tc, q
-                        kind = 5 if cylinders[q, 4] > 0.5 else 4
-                        nx, ny = 0.0, 0.0
-        hl = math.sqrt(dx * dx + dy * dy)
-        if hl > 1e-9 and not (pz > wall_h and dz >= 0.0):
-            step = 0.5 * gres / hl
-            t = 0.5 * step
-            limit = best if dz <= 0.0 else min(best, (wall_h - pz) / dz + step)
-            while t < limit:
-                j = int(math.floor((px + t * dx - gox) * inv_res))
-                i = int(math.floor((py + t * dy - goy) * inv_res))
-                if i < 0 or j < 0 or i >= grid.shape[0] or j >= grid.shape[1]:
-                    break
-                clear = wall_dist[i, j] - 1.5 * gres
-                if clear > 0.0:
-                    t += max(clear / hl, step)
-                    continue
-                if grid[i, j] == 2:
-                    lo, hi = max(t - step, 0.0), t
-                    for _ in range(8):
-                        mid = 0.5 * (lo + hi)
-                        if _wall_at(grid, gox, goy, inv_res, px + mid * dx, py + mid * dy):
-                            hi = mid
-                        else:
-                            lo = mid
-                    z = pz + hi * dz
-                    if 0.0 <= z <= wall_h:
-                        best, kind, idx = hi, 2, -1
-                        nx, ny = -dx / hl, -dy / hl
-                        break
-                t += step
-        out_t[k] = best
+            continue
+        q = b - nb
+        r = cylinders[q, 2]
+        rx, ry = px - cylinders[q, 0], py - cylinders[q, 1]
+        a2 = dx * dx + dy * dy
+        b2 = 2.0 * (rx * dx + ry * dy)
+        c2 = rx * rx + ry * ry - r * r
+        disc = b2 * b2 - 4.0 * a2 * c2
+        if a2 < 1e-12 or disc < 0.0:
+            continue
+        t = (-b2 - math.sqrt(disc)) / (2.0 * a2)
+        tag = cylinders[q, 4]
+        if 1e-6 < t < best:
+            z = pz + t * dz
+            if 0.0 <= z <= cylinders[q, 3]:
+                best = t
+                kind, idx = (HIT_PEDESTRIAN, int(tag)) if tag >= 0.0 else (HIT_CYLINDER, q)
+                nx, ny = (rx + t * dx) / r, (ry + t * dy) / r
+            elif z > cylinders[q, 3] and dz < 0.0:
+                tc = (cylinders[q, 3] - pz) / dz
+                hx, hy = rx + tc * dx, ry + tc * dy
+                if 1e-6 < tc < best and hx * hx + hy * hy <= r * r:
+                    best = tc
+                    kind, idx = (HIT_PEDESTRIAN, int(tag)) if tag >= 0.0 else (HIT_CYLINDER, q)
+                    nx, ny = 0.0, 0.0
+    hl = math.sqrt(dx * dx + dy * dy)
+    if rwall < best * hl:
+        tw = rwall / hl
+        z = pz + tw * dz
+        if 0.0 <= z <= wall_h:
+            best, kind, idx = tw, HIT_WALL, -1
+            nx, ny = -dx / hl, -dy / hl
+    return best, kind, idx, nx, ny
+
+
+@njit(cache=True, parallel=True)
+def cast_rays(origins, dirs, column, max_range, rwall, cand, ncand, wall_h, boxes, cylinders, out_t, out_kind, out_id,
+              out_n):
+    """First hit of each unit ray k (origin below the wall tops) in its column ``column[k]``:
+    distance ``out_t``, kind (``HIT_*``), primitive index and horizontal surface normal ``out_n``."""
+    for k in prange(dirs.shape[0]):
+        m = column[k]
+        t, kind, idx, nx, ny = _first_hit(origins[k, 0], origins[k, 1], origins[k, 2], dirs[k, 0], dirs[k, 1],
+                                          dirs[k, 2], max_range, rwall[m], wall_h, cand[m], ncand[m], boxes, cylinders)
+        out_t[k] = t
         out_kind[k] = kind
         out_id[k] = idx
         out_n[k, 0] = nx
         out_n[k, 1] = ny
 
 
-def _rays_world(pose: np.ndarray, dirs_body: np.ndarray) -> np.ndarray:
+@njit(cache=True, parallel=True)
+def cast_sweep(ox, oy, oz, ux, uy, cos_el, sin_el, max_range, rwall, cand, ncand, wall_h, boxes, cylinders, out_t,
+               out_kind):
+    """LiDAR sweep: ray m * R + e leaves column m's origin (``ox, oy, oz``) along its direction
+    (``ux, uy``) at ring elevation e (``cos_el, sin_el``, R rings); first-hit distance and kind."""
+    rings = cos_el.shape[0]
+    for m in prange(ox.shape[0]):
+        for e in range(rings):
+            t, kind, _, _, _ = _first_hit(ox[m], oy[m], oz, cos_el[e] * ux[m], cos_el[e] * uy[m], sin_el[e],
+                                          max_range, rwall[m], wall_h, cand[m], ncand[m], boxes, cylinders)
+            out_t[m * rings + e] = t
+            out_kind[m * rings + e] = kind
+
+
+@njit(cache=True)
+def sweep_keep(t, kind, uniform, reliable_m, max_m, far_keep):
+    """Indices of the rays whose return is reported: a hit, kept with probability 1 up to
+    ``reliable_m`` falling linearly to ``far_keep`` at ``max_m`` (``uniform`` one draw per ray)."""
+    out = np.empty(t.shape[0], dtype=np.int64)
+    n = 0
+    for k in range(t.shape[0]):
+        p = 1.0 if t[k] <= reliable_m else 1.0 - (t[k] - reliable_m) / (max_m - reliable_m) * (1.0 - far_keep)
+        if kind[k] != HIT_NONE and uniform[k] < p:
+            out[n] = k
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def sweep_points(keep, t, normal, noise_m, noise_per_m, dirs_body, mount, poses, rings, out):
+    """Odom points ``out`` (K, 3) of the kept rays: range plus ``normal`` x (``noise_m`` + ``noise_per_m``
+    x range) along the body ray from the mount, placed with ``poses[k // rings]`` (x, y, cos yaw, sin yaw;
+    a single row: the same pose for all)."""
+    for n in range(keep.shape[0]):
+        k = keep[n]
+        r = t[k] + normal[n] * (noise_m + noise_per_m * t[k])
+        bx = mount[0] + r * dirs_body[k, 0]
+        by = mount[1] + r * dirs_body[k, 1]
+        p = poses[0] if poses.shape[0] == 1 else poses[k // rings]
+        out[n, 0] = p[0] + p[2] * bx - p[3] * by
+        out[n, 1] = p[1] + p[3] * bx + p[2] * by
+        out[n, 2] = mount[2] + r * dirs_body[k, 2]
+
+
+@njit(cache=True, inline="always")
+def _mix64(z):
+    """SplitMix64 finaliser: a counter-based random generator, the same in any thread order."""
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, parallel=True)
+def render_camera(dirs_body, column, pose, origin, max_range, rwall, cand, ncand, wall_h, boxes, cylinders, grid,
+                  gox, goy, gres, walkable, colours, shirts, noise_key, noise_std, normals, out):
+    """The camera image ``out`` (H, W, 3) uint8: pixel k's body ray ``dirs_body[k]`` in its azimuth
+    column ``column[k]``, coloured by what it hits (ground by raster label with an 8 cm texture,
+    shaded walls with 15 cm stripes, boxes, cylinders, people in trousers, shirt and skin, sky),
+    plus Gaussian noise drawn from the quantile table ``normals`` by a hash of ``noise_key`` and k."""
+    h, w = out.shape[0], out.shape[1]
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    out = np.empty_like(dirs_body)
-    out[:, 0] = c * dirs_body[:, 0] - s * dirs_body[:, 1]
-    out[:, 1] = s * dirs_body[:, 0] + c * dirs_body[:, 1]
-    out[:, 2] = dirs_body[:, 2]
-    return out
+    inv_res = 1.0 / gres
+    mask = np.uint64(0xFFFF)
+    for v in prange(h):
+        for u in range(w):
+            k = v * w + u
+            bx, by, dz = dirs_body[k, 0], dirs_body[k, 1], dirs_body[k, 2]
+            dx, dy = c * bx - s * by, s * bx + c * by
+            m = column[k]
+            t, kind, idx, nx, ny = _first_hit(origin[0], origin[1], origin[2], dx, dy, dz, max_range, rwall[m],
+                                              wall_h, cand[m], ncand[m], boxes, cylinders)
+            shade = 0.6 + 0.4 * abs(-0.6 * nx + 0.8 * ny)
+            z = origin[2] + t * dz
+            if kind == HIT_NONE:
+                row, scale, add = colours[0], 0.85 + 0.15 * (1.0 - min(max(dz * 3.0, 0.0), 1.0)), 0.0
+            elif kind == HIT_GROUND:
+                x, y = origin[0] + t * dx, origin[1] + t * dy
+                j = int(math.floor((x - gox) * inv_res))
+                i = int(math.floor((y - goy) * inv_res))
+                walk = 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1] and grid[i, j] == walkable
+                tex = ((math.floor(x * 12.5) * 73856093) ^ (math.floor(y * 12.5) * 19349663)) % 1000 / 500.0 - 1.0
+                row, scale, add = colours[1 if walk else 2], 1.0, (10.0 if walk else 22.0) * tex
+            elif kind == HIT_WALL:
+                row, scale, add = colours[3], shade, (math.floor(z / 0.15) % 2) * 10.0
+            elif kind == HIT_PEDESTRIAN:
+                row = shirts[idx % shirts.shape[0]] if 0.85 <= z <= 1.5 else colours[6 if z < 0.85 else 7]
+                scale, add = shade, 0.0
+            else:
+                row, scale, add = colours[4 if kind == HIT_BOX else 5], shade, 0.0
+            bits = _mix64(noise_key ^ np.uint64(k))
+            for ch in range(3):
+                val = row[ch] * scale + add + noise_std * normals[(bits >> np.uint64(16 * ch)) & mask]
+                out[v, u, ch] = np.uint8(min(max(val, 0.0), 255.0))
+
+
+@functools.cache
+def _normal_quantiles() -> np.ndarray:
+    """N(0, 1) at the 65,536 quantile midpoints: a 16-bit random index into it is a Gaussian draw."""
+    nd = statistics.NormalDist()
+    return np.array([nd.inv_cdf((i + 0.5) / 65536) for i in range(65536)], dtype=np.float32)
 
 
 def _body_to_world3(pose: np.ndarray, p_body: np.ndarray) -> np.ndarray:
@@ -230,23 +382,24 @@ def _body_to_world3(pose: np.ndarray, p_body: np.ndarray) -> np.ndarray:
     return np.stack([x, y, p_body[..., 2]], axis=-1)
 
 
-_GROUND_COLOURS = {
-    int(Label.WALKABLE): np.array([150.0, 148.0, 142.0]),
-    int(Label.OFFROAD): np.array([72.0, 118.0, 52.0]),
-}
-_WALL_COLOUR = np.array([176.0, 96.0, 72.0])
-_BOX_COLOUR = np.array([165.0, 118.0, 62.0])
-_CYLINDER_COLOUR = np.array([235.0, 140.0, 30.0])
-_SKY_COLOUR = np.array([205.0, 222.0, 240.0])
+def _pose_rows(poses: np.ndarray) -> np.ndarray:
+    """(M, 3) poses -> (M, 4) x, y, cos yaw, sin yaw."""
+    return np.column_stack([poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+
+
+_COLOURS = np.array([
+    [205.0, 222.0, 240.0],  # sky
+    [150.0, 148.0, 142.0],  # walkable ground
+    [72.0, 118.0, 52.0],  # off-road ground
+    [176.0, 96.0, 72.0],  # wall
+    [165.0, 118.0, 62.0],  # box
+    [235.0, 140.0, 30.0],  # cylinder
+    [45.0, 45.0, 70.0],  # trousers
+    [215.0, 175.0, 140.0],  # skin
+])
+"""RGB of the camera's surfaces, in ``render_camera``'s order."""
 _SHIRT_COLOURS = np.array([[40.0, 90.0, 170.0], [170.0, 40.0, 60.0], [60.0, 140.0, 80.0], [120.0, 60.0, 150.0]])
-
-
-def _texture(x: np.ndarray, y: np.ndarray, cell_m: float) -> np.ndarray:
-    """Deterministic per-cell noise in [-1, 1] tied to world position (stable across frames)."""
-    i = np.floor(x / cell_m).astype(np.int64)
-    j = np.floor(y / cell_m).astype(np.int64)
-    h = (i * 73856093) ^ (j * 19349663)
-    return ((h % 1000) / 500.0 - 1.0).astype(np.float64)
+"""Shirts, by pedestrian track index."""
 
 
 @dataclass(kw_only=True)
@@ -272,15 +425,27 @@ class SimSensors:
         self._raster: MapRaster | None = None
         self._wall_dist: np.ndarray | None = None
         cfg = self.lidar_config
-        az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
+        self._lidar_az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
         el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
-        a, e = np.meshgrid(az, el, indexing="ij")
+        self._lidar_cos_el, self._lidar_sin_el = np.cos(el), np.sin(el)
+        a, e = np.meshgrid(self._lidar_az, el, indexing="ij")
         self._lidar_dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
-        frac = (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps
-        self._lidar_dt = np.repeat(-cfg.sweep_s * (1.0 - frac), cfg.rings)
+        self._lidar_column_dt = -cfg.sweep_s * (1.0 - (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps)
+        self._lidar_dt = np.repeat(self._lidar_column_dt, cfg.rings)
         h, w = self.camera.shape
         v, u = np.mgrid[0:h, 0:w]
         self._cam_dirs = self.camera.pixel_rays_body(u + 0.5, v + 0.5).reshape(-1, 3)
+        az = np.arctan2(self._cam_dirs[:, 1], self._cam_dirs[:, 0])
+        step = self.scene.camera_column_step_rad
+        lo = float(az.min())
+        self._cam_column = np.round((az - lo) / step).astype(np.int32)
+        self._cam_column_az = lo + step * np.arange(int(self._cam_column.max()) + 1)
+        self._static_boxes = np.array([(*o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1], o.height_m,
+                                        math.cos(o.yaw_rad), math.sin(o.yaw_rad))
+                                       for o in self.world.obstacles if o.shape == "box"], dtype=np.float64)
+        self._static_cylinders = np.array([(*o.center, o.radius_m, o.height_m, -1.0)
+                                           for o in self.world.obstacles if o.shape == "cylinder"], dtype=np.float64)
+        self._ped_heights = np.array([tr.height_m for tr in self.world.pedestrians], dtype=np.float64)
 
     @property
     def raster(self) -> MapRaster:
@@ -292,95 +457,121 @@ class SimSensors:
     def _rng(self, stream: int, t_s: float) -> np.random.Generator:
         return np.random.default_rng([self.seed, stream, int(round(t_s * 1e6))])
 
-    def _primitives(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        boxes = [(*o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1], o.height_m)
-                 for o in self.world.obstacles if o.shape == "box"]
-        cyl = [(*o.center, o.radius_m, o.height_m, 0.0) for o in self.world.obstacles if o.shape == "cylinder"]
-        for tr in self.world.pedestrians:
-            p = tr.position(t_s)
-            if p is not None:
-                cyl.append((p[0], p[1], tr.radius_m, tr.height_m, 1.0))
-        return _ensure_2d(np.array(boxes, dtype=np.float64), 6), _ensure_2d(np.array(cyl, dtype=np.float64), 5)
+    def _pedestrian_rows(self, t_s: float, pedestrians: np.ndarray | None) -> np.ndarray:
+        """(P, 3) x, y, radius of every track (radius 0 when absent): the caller's, or the tracks' at ``t_s``."""
+        n = len(self.world.pedestrians)
+        if pedestrians is None:
+            rows = np.zeros((n, 3))
+            for k, tr in enumerate(self.world.pedestrians):
+                p = tr.position(t_s)
+                if p is not None:
+                    rows[k] = (p[0], p[1], tr.radius_m)
+            return rows
+        rows = np.asarray(pedestrians, dtype=np.float64)
+        if rows.shape != (n, 3):
+            raise ValueError(f"pedestrians: expected ({n}, 3) x, y, radius for the world's {n} tracks, "
+                             f"got shape {rows.shape}")
+        return rows
 
-    def _cast(self, origins: np.ndarray, dirs: np.ndarray, max_range_m: float, t_s: float):
-        boxes, cyl = self._primitives(t_s)
+    def _primitives(self, t_s: float, pedestrians: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes (B, 8): cx, cy, yaw, half length, half width, height, cos and sin of yaw; cylinders
+        (C, 5): cx, cy, radius, height, pedestrian track index (-1 for obstacles)."""
+        rows = self._pedestrian_rows(t_s, pedestrians)
+        present = np.flatnonzero(rows[:, 2] > 0.0)
+        peds = np.column_stack([rows[present], self._ped_heights[present], present.astype(np.float64)])
+        cyl = np.concatenate([self._static_cylinders.reshape(-1, 5), peds.reshape(-1, 5)])
+        return np.ascontiguousarray(self._static_boxes.reshape(-1, 8)), np.ascontiguousarray(cyl)
+
+    def _columns(self, ox: np.ndarray, oy: np.ndarray, az: np.ndarray, rmax_m: float, boxes: np.ndarray,
+                 cylinders: np.ndarray, margin_m: float) -> tuple[np.ndarray, ...]:
+        """Column directions (ux, uy), first-wall distances and primitive lists (``trace_columns``)."""
         r = self.raster
+        if self._wall_dist is None:
+            free = (r.labels != Label.WALL).astype(np.uint8)
+            self._wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
+        m = len(az)
+        ux, uy = np.cos(az), np.sin(az)
+        rwall = np.empty(m)
+        cand = np.empty((m, max(len(boxes) + len(cylinders), 1)), dtype=np.int32)
+        ncand = np.empty(m, dtype=np.int32)
+        trace_columns(np.ascontiguousarray(np.broadcast_to(ox, m)), np.ascontiguousarray(np.broadcast_to(oy, m)),
+                      ux, uy, rmax_m, r.labels, self._wall_dist, r.origin_xy_m[0], r.origin_xy_m[1], r.res_m, boxes,
+                      cylinders, margin_m, rwall, cand, ncand)
+        return ux, uy, rwall, cand, ncand
+
+    def _cast(self, origins: np.ndarray, dirs: np.ndarray, max_range_m: float, t_s: float,
+              pedestrians: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """First hit of any unit rays (N, 3) from origins (N, 3) below the wall tops: distance, kind
+        (``HIT_*``), primitive index (a pedestrian's track) and horizontal normal (N, 2)."""
+        boxes, cyl = self._primitives(t_s, pedestrians)
+        origins = np.ascontiguousarray(origins, dtype=np.float64)
+        dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         n = len(dirs)
+        _, _, rwall, cand, ncand = self._columns(origins[:, 0], origins[:, 1], np.arctan2(dirs[:, 1], dirs[:, 0]),
+                                                 max_range_m, boxes, cyl, 0.0)
         out_t = np.empty(n)
         out_kind = np.empty(n, dtype=np.int8)
         out_id = np.empty(n, dtype=np.int32)
         out_n = np.empty((n, 2))
-        if self._wall_dist is None:
-            free = (r.labels != Label.WALL).astype(np.uint8)
-            self._wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
-        cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs), max_range_m, r.labels, self._wall_dist,
-                  r.origin_xy_m[0], r.origin_xy_m[1], r.res_m, self.scene.wall_height_m, boxes, cyl,
-                  out_t, out_kind, out_id, out_n)
+        cast_rays(origins, dirs, np.arange(n, dtype=np.int32), max_range_m, rwall, cand, ncand,
+                  self.scene.wall_height_m, boxes, cyl, out_t, out_kind, out_id, out_n)
         return out_t, out_kind, out_id, out_n
 
-    def lidar(self, pose: np.ndarray, t_s: float, twist: np.ndarray = (0.0, 0.0, 0.0)) -> LidarScan:
+    def lidar(self, pose: np.ndarray, t_s: float, twist: np.ndarray = (0.0, 0.0, 0.0),
+              pedestrians: np.ndarray | None = None) -> LidarScan:
         """One sweep ending at ``t_s`` with the robot at ``pose`` then, moving at body ``twist`` (vx, vy, wz)
         during the sweep. Points are reported in odom with the sweep-end pose (motion-distorted)
-        unless ``motion_distortion`` is off."""
+        unless ``motion_distortion`` is off. ``pedestrians`` (P, 3): x, y, radius in odom of the
+        world's P tracks (radius <= 0: absent), held for the sweep; ``None``: on their tracks at ``t_s``."""
         cfg = self.lidar_config
         pose = np.asarray(pose, dtype=np.float64)
         twist = np.asarray(twist, dtype=np.float64)
-        dt = self._lidar_dt
-        ray_pose = integrate_twist(np.broadcast_to(pose, (len(dt), 3)), np.broadcast_to(twist, (len(dt), 3)), dt)
-        mount = np.broadcast_to(np.asarray(cfg.mount_xyz_m), (len(dt), 3))
-        origins = _body_to_world3(ray_pose, mount)
-        d = self._lidar_dirs
-        c, s = np.cos(ray_pose[:, 2]), np.sin(ray_pose[:, 2])
-        dirs = np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
-        t, kind, _, _ = self._cast(origins, dirs, cfg.max_range_m, t_s)
+        n_col = cfg.azimuth_steps
+        col_pose = integrate_twist(np.broadcast_to(pose, (n_col, 3)), np.broadcast_to(twist, (n_col, 3)),
+                                   self._lidar_column_dt)
+        mount = np.asarray(cfg.mount_xyz_m, dtype=np.float64)
+        col_origin = _body_to_world3(col_pose, np.broadcast_to(mount, (n_col, 3)))
+        boxes, cyl = self._primitives(t_s, pedestrians)
+        ux, uy, rwall, cand, ncand = self._columns(col_origin[:, 0], col_origin[:, 1], col_pose[:, 2] + self._lidar_az,
+                                                   cfg.max_range_m, boxes, cyl, 0.0)
+        n = n_col * cfg.rings
+        t = np.empty(n)
+        kind = np.empty(n, dtype=np.int8)
+        cast_sweep(np.ascontiguousarray(col_origin[:, 0]), np.ascontiguousarray(col_origin[:, 1]), float(mount[2]),
+                   ux, uy, self._lidar_cos_el, self._lidar_sin_el, cfg.max_range_m, rwall, cand, ncand,
+                   self.scene.wall_height_m, boxes, cyl, t, kind)
         rng = self._rng(1, t_s)
-        hit = kind != HIT_NONE
-        beyond = (t - cfg.reliable_range_m) / (cfg.max_range_m - cfg.reliable_range_m)
-        keep_p = np.where(t <= cfg.reliable_range_m, 1.0, 1.0 - beyond * (1.0 - cfg.far_keep_probability))
-        keep = hit & (rng.random(len(t)) < keep_p)
-        rng_m = t[keep] + rng.normal(0.0, 1.0, keep.sum()) * (cfg.noise_m + cfg.noise_per_m * t[keep])
-        pts = origins[keep] + rng_m[:, None] * dirs[keep]
-        if cfg.motion_distortion:
-            pts = _redistort(pts, ray_pose[keep], pose)
-        sensor = _body_to_world3(pose, np.asarray(cfg.mount_xyz_m, dtype=np.float64))
-        return LidarScan(points_odom_m=pts.astype(np.float32), point_dt_s=dt[keep].astype(np.float32), stamp_s=t_s,
-                         sensor_origin_m=(float(sensor[0]), float(sensor[1]), float(sensor[2])))
+        keep = sweep_keep(t, kind, rng.random(n), cfg.reliable_range_m, cfg.max_range_m, cfg.far_keep_probability)
+        pts = np.empty((len(keep), 3), dtype=np.float32)
+        # a return is mount + range x body ray in the frame of the pose it was measured from; the driver
+        # reports it in the sweep-end frame instead (motion distortion)
+        sweep_points(keep, t, rng.normal(0.0, 1.0, len(keep)), cfg.noise_m, cfg.noise_per_m, self._lidar_dirs, mount,
+                     _pose_rows(pose[None] if cfg.motion_distortion else col_pose), cfg.rings, pts)
+        sensor = _body_to_world3(pose, mount)
+        return LidarScan(points_odom_m=pts, point_dt_s=self._lidar_dt[keep].astype(np.float32),
+                         stamp_s=t_s, sensor_origin_m=(float(sensor[0]), float(sensor[1]), float(sensor[2])))
 
-    def camera_frame(self, pose: np.ndarray, t_s: float) -> CameraFrame:
-        """The rectified front-camera image at ``t_s`` with the robot at ``pose``."""
+    def camera_frame(self, pose: np.ndarray, t_s: float, pedestrians: np.ndarray | None = None) -> CameraFrame:
+        """The rectified front-camera image at ``t_s`` with the robot at ``pose``; ``pedestrians`` as
+        for ``lidar``."""
         pose = np.asarray(pose, dtype=np.float64)
-        dirs = _rays_world(pose, self._cam_dirs)
         origin = _body_to_world3(pose, np.asarray(self.camera.extrinsics.position_m, dtype=np.float64))
-        origins = np.broadcast_to(origin, dirs.shape)
-        t, kind, idx, normal = self._cast(origins, dirs, self.scene.camera_max_range_m, t_s)
-        hit = origins + t[:, None] * dirs
-        rgb = np.broadcast_to(_SKY_COLOUR, dirs.shape).copy()
-        rgb *= (0.85 + 0.15 * (1.0 - np.clip(dirs[:, 2] * 3.0, 0.0, 1.0)))[:, None]
-        g = kind == HIT_GROUND
-        labels = self.raster.label_at(hit[g, :2])
-        walk = labels == Label.WALKABLE
-        tex = _texture(hit[g, 0], hit[g, 1], 0.08)
-        base = np.where(walk[:, None], _GROUND_COLOURS[int(Label.WALKABLE)], _GROUND_COLOURS[int(Label.OFFROAD)])
-        amp = np.where(walk, 10.0, 22.0)
-        rgb[g] = base + (amp * tex)[:, None]
-        light = np.array([-0.6, 0.8])
-        shade = 0.6 + 0.4 * np.abs(normal @ light)
-        w = kind == HIT_WALL
-        stripes = ((np.floor(hit[w, 2] / 0.15)).astype(np.int64) % 2) * 10.0
-        rgb[w] = _WALL_COLOUR * shade[w, None] + stripes[:, None]
-        b = kind == HIT_BOX
-        rgb[b] = _BOX_COLOUR * shade[b, None]
-        cy = kind == HIT_CYLINDER
-        rgb[cy] = _CYLINDER_COLOUR * shade[cy, None]
-        p = kind == HIT_PEDESTRIAN
-        z = hit[p, 2]
-        shirt = _SHIRT_COLOURS[idx[p] % len(_SHIRT_COLOURS)]
-        person = np.where((z < 0.85)[:, None], np.array([45.0, 45.0, 70.0]), shirt)
-        person = np.where((z > 1.5)[:, None], np.array([215.0, 175.0, 140.0]), person)
-        rgb[p] = person * shade[p, None]
-        h, w_px = self.camera.shape
-        image = rgb.reshape(h, w_px, 3) + self._rng(2, t_s).normal(0.0, self.scene.image_noise_std, (h, w_px, 3))
-        return CameraFrame(image=np.clip(image, 0, 255).astype(np.uint8), camera=self.camera, stamp_s=t_s)
+        boxes, cyl = self._primitives(t_s, pedestrians)
+        max_range = self.scene.camera_max_range_m
+        # a pixel's ray is up to half a column step off its column's azimuth: grow the footprints
+        # by twice what that moves a ray at the far end
+        margin = max_range * self.scene.camera_column_step_rad
+        _, _, rwall, cand, ncand = self._columns(origin[0], origin[1], pose[2] + self._cam_column_az, max_range,
+                                                 boxes, cyl, margin)
+        r = self.raster
+        h, w = self.camera.shape
+        image = np.empty((h, w, 3), dtype=np.uint8)
+        key = np.uint64(self._rng(2, t_s).integers(0, 2**63))
+        render_camera(self._cam_dirs, self._cam_column, pose, origin, max_range, rwall, cand, ncand,
+                      self.scene.wall_height_m, boxes, cyl, r.labels, r.origin_xy_m[0], r.origin_xy_m[1], r.res_m,
+                      int(Label.WALKABLE), _COLOURS, _SHIRT_COLOURS, key, self.scene.image_noise_std,
+                      _normal_quantiles(), image)
+        return CameraFrame(image=image, camera=self.camera, stamp_s=t_s)
 
     def handle_angles(self) -> tuple[float, float, float]:
         """True (azimuth, elevation, length) of the handle for this world's handler set-up."""
@@ -391,26 +582,20 @@ class SimSensors:
         sign = -1.0 if spec.side == "right" else 1.0
         return sign * (math.pi - offset), elev, spec.handle_length_m
 
-    def handle(self, t_s: float) -> HandleReading:
-        """Encoder readings (with their zero offsets and quantisation) and the handle length at ``t_s``."""
-        az, el, length = self.handle_angles()
+    def handle(self, t_s: float, angles: tuple[float, float, float] | None = None) -> HandleReading:
+        """Encoder readings (with their zero offsets and quantisation) and the handle length at ``t_s``
+        for the true ``angles`` (azimuth_rad, elevation_rad, length_m), e.g. the simulator's per-episode
+        handle (``milo.geometry.handler_to_handle_angles`` of its handler); ``None``: ``handle_angles()``."""
+        az, el, length = self.handle_angles() if angles is None else angles
         cfg = self.handle_config
         q = cfg.resolution_rad
         raw_az = math.remainder(az + cfg.azimuth_zero_rad, 2.0 * math.pi)
         raw_el = el + cfg.elevation_zero_rad
-        return HandleReading(azimuth_rad=round(raw_az / q) * q, elevation_rad=round(raw_el / q) * q, length_m=length,
-                             stamp_s=t_s)
+        return HandleReading(azimuth_rad=round(raw_az / q) * q, elevation_rad=round(raw_el / q) * q,
+                             length_m=float(length), stamp_s=t_s)
 
-    def handler_xy_world(self, pose: np.ndarray) -> np.ndarray:
-        """True handler position (x, y) in odom for a robot pose: the reference for evaluation."""
-        az, el, length = self.handle_angles()
+    def handler_xy_world(self, pose: np.ndarray, angles: tuple[float, float, float] | None = None) -> np.ndarray:
+        """True handler position (x, y) in odom for a robot pose and handle ``angles`` (as for ``handle``):
+        the reference for evaluation."""
+        az, el, length = self.handle_angles() if angles is None else angles
         return body_to_world(np.asarray(pose, dtype=np.float64), handle_to_handler_body(az, el, length, self.geometry))
-
-
-def _redistort(points: np.ndarray, ray_pose: np.ndarray, end_pose: np.ndarray) -> np.ndarray:
-    """World points measured from ``ray_pose`` re-expressed as if measured from ``end_pose``."""
-    c, s = np.cos(ray_pose[:, 2]), np.sin(ray_pose[:, 2])
-    dx, dy = points[:, 0] - ray_pose[:, 0], points[:, 1] - ray_pose[:, 1]
-    bx, by = c * dx + s * dy, -s * dx + c * dy
-    ce, se = math.cos(end_pose[2]), math.sin(end_pose[2])
-    return np.stack([end_pose[0] + ce * bx - se * by, end_pose[1] + se * bx + ce * by, points[:, 2]], axis=1)
