@@ -283,6 +283,10 @@ def _scan(points, self_mask, half_length_m, half_width_m, front_half_width_m, si
     ``self_mask`` box. Every value takes the float operations NumPy takes for it (``hypot`` is the C
     library's in both), so they are the same numbers."""
     n, has_z = points.shape[0], points.shape[1] == 3
+    # Points outside the boxes' common x, y bounds (most of them) skip the per-box test.
+    masking = self_mask.shape[0] > 0
+    mask_lo_x, mask_hi_x = (self_mask[:, 0].min(), self_mask[:, 1].max()) if masking else (0.0, 0.0)
+    mask_lo_y, mask_hi_y = (self_mask[:, 2].min(), self_mask[:, 3].max()) if masking else (0.0, 0.0)
     sq = np.empty(n)
     front = left = right = nearest_sq = np.inf
     inside = False
@@ -293,7 +297,9 @@ def _scan(points, self_mask, half_length_m, half_width_m, front_half_width_m, si
             continue
         x, y = points[i, 0], points[i, 1]
         ax, ay = abs(x), abs(y)
-        if not (ax < np.inf and ay < np.inf) or _in_box(points[i], has_z, self_mask):
+        if not (ax < np.inf and ay < np.inf):
+            continue
+        if masking and mask_lo_x <= x <= mask_hi_x and mask_lo_y <= y <= mask_hi_y and _in_box(points, i, self_mask):
             continue
         gx, gy = ax - half_length_m, ay - half_width_m
         if gx <= 0 and gy <= 0:
@@ -329,11 +335,11 @@ def _scan(points, self_mask, half_length_m, half_width_m, front_half_width_m, si
 
 
 @njit(cache=True)
-def _in_box(point, has_z, boxes):
-    """Whether ``point`` (x, y[, z]) lies in one of the (K, 6) boxes (x and y only without z)."""
+def _in_box(points, i, boxes):
+    """Whether row ``i`` of (N, 2 | 3) ``points`` lies in one of the (K, 6) boxes (by x and y for (N, 2))."""
     for b in range(boxes.shape[0]):
-        if (boxes[b, 0] <= point[0] <= boxes[b, 1] and boxes[b, 2] <= point[1] <= boxes[b, 3]
-                and (not has_z or boxes[b, 4] <= point[2] <= boxes[b, 5])):
+        if (boxes[b, 0] <= points[i, 0] <= boxes[b, 1] and boxes[b, 2] <= points[i, 1] <= boxes[b, 3]
+                and (points.shape[1] == 2 or boxes[b, 4] <= points[i, 2] <= boxes[b, 5])):
             return True
     return False
 
