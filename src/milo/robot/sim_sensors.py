@@ -382,6 +382,37 @@ def _body_to_world3(pose: np.ndarray, p_body: np.ndarray) -> np.ndarray:
     return np.stack([x, y, p_body[..., 2]], axis=-1)
 
 
+def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
+@functools.cache
+def _lidar_rays(cfg: LidarConfig) -> tuple[np.ndarray, ...]:
+    """Ring geometry, shared by every ``SimSensors`` of one config: column azimuths in the body frame,
+    cos and sin of the ring elevations, body rays (N, 3) (ray = column x rings + ring), column and ray times."""
+    az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
+    el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
+    a, e = np.meshgrid(az, el, indexing="ij")
+    dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
+    column_dt = -cfg.sweep_s * (1.0 - (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps)
+    return _read_only(az, np.cos(el), np.sin(el), dirs, column_dt, np.repeat(column_dt, cfg.rings))
+
+
+@functools.cache
+def _camera_rays(camera: PinholeCamera, column_step_rad: float) -> tuple[np.ndarray, ...]:
+    """Pixel geometry, shared by every ``SimSensors`` of one camera: body rays (H x W, 3), each pixel's
+    azimuth column and the columns' body azimuths."""
+    h, w = camera.shape
+    v, u = np.mgrid[0:h, 0:w]
+    dirs = camera.pixel_rays_body(u + 0.5, v + 0.5).reshape(-1, 3)
+    az = np.arctan2(dirs[:, 1], dirs[:, 0])
+    lo = float(az.min())
+    column = np.round((az - lo) / column_step_rad).astype(np.int32)
+    return _read_only(dirs, column, lo + column_step_rad * np.arange(int(column.max()) + 1))
+
+
 def _pose_rows(poses: np.ndarray) -> np.ndarray:
     """(M, 3) poses -> (M, 4) x, y, cos yaw, sin yaw."""
     return np.column_stack([poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2])])
@@ -424,22 +455,10 @@ class SimSensors:
     def __post_init__(self) -> None:
         self._raster: MapRaster | None = None
         self._wall_dist: np.ndarray | None = None
-        cfg = self.lidar_config
-        self._lidar_az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
-        el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
-        self._lidar_cos_el, self._lidar_sin_el = np.cos(el), np.sin(el)
-        a, e = np.meshgrid(self._lidar_az, el, indexing="ij")
-        self._lidar_dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
-        self._lidar_column_dt = -cfg.sweep_s * (1.0 - (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps)
-        self._lidar_dt = np.repeat(self._lidar_column_dt, cfg.rings)
-        h, w = self.camera.shape
-        v, u = np.mgrid[0:h, 0:w]
-        self._cam_dirs = self.camera.pixel_rays_body(u + 0.5, v + 0.5).reshape(-1, 3)
-        az = np.arctan2(self._cam_dirs[:, 1], self._cam_dirs[:, 0])
-        step = self.scene.camera_column_step_rad
-        lo = float(az.min())
-        self._cam_column = np.round((az - lo) / step).astype(np.int32)
-        self._cam_column_az = lo + step * np.arange(int(self._cam_column.max()) + 1)
+        (self._lidar_az, self._lidar_cos_el, self._lidar_sin_el, self._lidar_dirs, self._lidar_column_dt,
+         self._lidar_dt) = _lidar_rays(self.lidar_config)
+        self._cam_dirs, self._cam_column, self._cam_column_az = _camera_rays(self.camera,
+                                                                             self.scene.camera_column_step_rad)
         self._static_boxes = np.array([(*o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1], o.height_m,
                                         math.cos(o.yaw_rad), math.sin(o.yaw_rad))
                                        for o in self.world.obstacles if o.shape == "box"], dtype=np.float64)
