@@ -78,3 +78,47 @@ def test_a_short_guide_run_writes_its_record_and_replays(capsys, tmp_path):
     replay = json.loads((tmp_path / "r.json").read_text())
     assert replay["compared_with_recorded"]["steps"] >= 15
     assert replay["compared_with_recorded"]["mean_abs_diff"]["forward_mps"] < 0.05
+
+
+def test_a_run_killed_with_sigkill_leaves_a_recording_that_replays(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mcap.reader import make_reader
+
+    from milo.runtime.recording import RecordingError, read_recording
+
+    rec = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "milo.cli", "guide", "--realtime", "--sensors", "small",
+                             "--controller", "costmap", "--detector", "lidar", "--duration-s", "60", "--no-movie",
+                             "--quiet", "--record", str(rec), "--out", str(tmp_path / "o")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    seen_s, seen_wall, seen_n = 0.0, time.monotonic(), 0
+    deadline = time.monotonic() + 120
+    try:
+        while seen_n < 50 and time.monotonic() < deadline:
+            time.sleep(0.5)
+            try:
+                odo = read_recording(rec).odometry
+            except (RecordingError, OSError):
+                continue
+            if odo:
+                seen_s, seen_wall, seen_n = odo[-1].stamp_s, time.monotonic(), len(odo)
+        os.kill(proc.pid, signal.SIGKILL)
+        killed_wall = time.monotonic()
+    finally:
+        proc.wait(timeout=10)
+    assert seen_n >= 50, "the run recorded as it went"
+    recording = read_recording(rec)
+    assert recording.truncated and recording.warnings
+    lost_s = seen_s + (killed_wall - seen_wall) - recording.odometry[-1].stamp_s
+    assert lost_s <= 1.0, f"lost {lost_s:.2f} s"
+    assert main(["replay", str(rec), "--controller", "costmap", "--detector", "lidar", "--quiet"]) == 0
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["replay", str(rec), "--repair", str(fixed)]) == 0
+    with open(fixed, "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_count >= len(recording.odometry) + len(recording.lidar) + len(recording.commands) > 30

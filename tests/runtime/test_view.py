@@ -34,7 +34,7 @@ async def _advertised(url: str) -> set[str]:
 def test_a_run_is_live_on_the_foxglove_server(make_backend, pipeline):
     view = LiveView(port=_free_port()).start()
     try:
-        run_session(make_backend(), CostmapNav(), pipeline, SessionConfig(until_s=1.5), sinks=(view,))
+        run_session(make_backend(), CostmapNav(), pipeline, SessionConfig(max_duration_s=1.5), sinks=(view,))
         topics = asyncio.run(_advertised(view.url))
     finally:
         view.close()

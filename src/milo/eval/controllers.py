@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from milo.eval.scene import SceneGeometry
-from milo.geometry import VelocityLimits, action_to_twist
+from milo.nav.controller import PolicyNav
 from milo.nav.costmap import CostmapConfig, CostmapPlanner, CostmapTracker
 from milo.sim import kernels
 from milo.spec import Label, metres_per_px
@@ -57,25 +57,20 @@ class ControllerError(ValueError):
 
 
 class PolicyController:
-    """A trained TorchScript policy: BEV stack -> normalised action -> twist with its training scaling."""
+    """A trained TorchScript policy, batched over the episodes: the onboard ``PolicyNav``'s scaling."""
 
     name = "policy"
 
     def __init__(self, path: str | Path) -> None:
-        from milo.nav.policy import load_policy
-
-        self.policy = load_policy(path)
-        m = self.policy.metadata
-        self.limits = VelocityLimits(target_forward_mps=m.target_forward_mps,
-                                     forward_action_scale_mps=m.forward_action_scale_mps,
-                                     max_lateral_mps=m.max_lateral_mps, max_yaw_radps=m.max_yaw_radps)
+        self.nav = PolicyNav(path)
+        self.policy = self.nav.policy
         self.source = str(path)
 
     def reset(self, num_envs: int) -> None:
-        self.policy.reset()
+        self.nav.reset()
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
-        return action_to_twist(self.policy.act(obs), np.array([c.speed_mps for c in ctxs]), self.limits)
+        return self.nav.twists(obs, np.array([c.speed_mps for c in ctxs]))
 
 
 class CostmapController:

@@ -35,3 +35,62 @@ def score_sim_run(backend: SimBackend, interventions: list[list[str]] | None = N
 def poses(backend: SimBackend) -> list[list[float]]:
     """[t_s, x, y, yaw] of the robot at every physics step (world frame)."""
     return [[round(s.t_s, 4), *(round(float(v), 4) for v in s.pose)] for s in backend.truth]
+
+
+def _outcomes(episodes: list[dict[str, Any]]) -> str:
+    """One character per episode: S success, G goal with a contact, x neither, ! error."""
+    return "".join("!" if e.get("status") != "ok" else "S" if e.get("success") else "G" if e.get("goal_reached")
+                   else "x" for e in sorted(episodes, key=lambda e: e["episode"]))
+
+
+def sil_table(eval_report: dict[str, Any], guide_report: dict[str, Any]) -> str:
+    """Markdown table, scenario by scenario: ``milo eval`` (the policy on the simulator's own BEV) beside
+    ``milo guide`` (the same policy with perception in the loop on the sim backend), same seeds."""
+    by_scenario: dict[str, list[dict[str, Any]]] = {}
+    for e in guide_report["episodes"]:
+        by_scenario.setdefault(e["scenario"], []).append(e)
+    rows = ["| scenario | eval: success | guide: success | difference | eval episodes | guide episodes |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    totals = {"eval": [], "guide": []}
+    for name, res in eval_report["scenarios"].items():
+        guide = by_scenario.get(name, [])
+        ev = res["episodes"]
+        se = sum(bool(e.get("success")) for e in ev) / len(ev) if ev else float("nan")
+        sg = sum(bool(e.get("success")) for e in guide) / len(guide) if guide else float("nan")
+        totals["eval"] += ev
+        totals["guide"] += guide
+        rows.append(f"| {name} | {se:.2f} | {sg:.2f} | {sg - se:+.2f} | `{_outcomes(ev)}` | `{_outcomes(guide)}` |")
+    se = sum(bool(e.get("success")) for e in totals["eval"]) / max(len(totals["eval"]), 1)
+    sg = sum(bool(e.get("success")) for e in totals["guide"]) / max(len(totals["guide"]), 1)
+    rows.append(f"| **all** | **{se:.2f}** | **{sg:.2f}** | **{sg - se:+.2f}** | {len(totals['eval'])} | "
+                f"{len(totals['guide'])} |")
+    return "\n".join(rows) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m milo.eval.sil EVAL.json GUIDE.json [--out FILE.md]``: the side-by-side table."""
+    import argparse
+    import json
+    import sys
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(prog="python -m milo.eval.sil", description=sil_table.__doc__)
+    ap.add_argument("eval_json", help="milo eval --json output")
+    ap.add_argument("guide_json", help="milo guide --json output (same scenarios, episodes and seed)")
+    ap.add_argument("--out", default=None, help="write the table here (default: stdout)")
+    args = ap.parse_args(argv)
+    try:
+        reports = [json.loads(Path(f).read_text()) for f in (args.eval_json, args.guide_json)]
+        table = sil_table(*reports)
+    except (OSError, ValueError, KeyError) as e:
+        print(f"milo.eval.sil: cannot read the reports ({type(e).__name__}: {e})", file=sys.stderr)
+        return 2
+    if args.out:
+        Path(args.out).write_text(table)
+    else:
+        print(table, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -51,6 +51,10 @@ class RealClock:
     def now(self) -> float:
         return time.monotonic() - self._t0
 
+    def restart(self) -> None:
+        """Put zero at this instant (a simulated world that starts now)."""
+        self._t0 = time.monotonic()
+
     def sleep_until(self, t_s: float, stop: threading.Event | None = None) -> None:
         """Sleep until ``t_s`` (or until ``stop`` is set)."""
         dt = t_s - self.now()

@@ -195,6 +195,7 @@ class SimBackend(RobotBackend):
 
     def start(self) -> None:
         if isinstance(self.clock, RealClock) and self._thread is None:
+            self.clock.restart()  # the world's time 0 is now, not when it was built
             self._thread = threading.Thread(target=self._pump, name="sim-physics", daemon=True)
             self._thread.start()
 

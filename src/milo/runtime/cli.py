@@ -116,7 +116,7 @@ def _session_config(args: argparse.Namespace, speed_mps: float) -> Any:
     except InjectionError as e:
         raise UsageError(str(e)) from e
     return SessionConfig(speed_mps=speed_mps, injections=injections,
-                         until_s=args.duration_s if args.duration_s is not None else math.inf)
+                         max_duration_s=args.duration_s if args.duration_s is not None else math.inf)
 
 
 def _check_speed(speed: float | None) -> None:
@@ -243,6 +243,17 @@ def _replay(args: argparse.Namespace) -> int:
     from milo.runtime.recording import RecordingError, read_recording
     from milo.runtime.session import SessionConfig, run_session
 
+    if args.repair:
+        from milo.runtime.recording import recover
+
+        if Path(args.repair).resolve() == Path(args.recording).resolve():
+            raise UsageError("--repair needs a new file name: the recording itself is never overwritten")
+        try:
+            n = recover(args.recording, args.repair)
+        except (RecordingError, OSError) as e:
+            raise UsageError(str(e)) from e
+        print(f"wrote {n} recovered messages to {args.repair} (a complete, indexed MCAP)", file=sys.stderr)
+        return 0
     try:
         recording = read_recording(args.recording)
     except (RecordingError, OSError) as e:
@@ -345,5 +356,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "as possible on the recording's own time line)")
     r.add_argument("--fast", action="store_true", help="as fast as possible (the default)")
     r.add_argument("--record", default=None, help="record the replay's own run to this MCAP file")
+    r.add_argument("--repair", default=None, metavar="OUT.mcap",
+                   help="only rewrite the readable part of a recording cut short (a crash) as a complete MCAP "
+                        "that Foxglove opens, then exit")
     _common(r)
     r.set_defaults(func=lambda a: _run(_replay, a))

@@ -54,8 +54,9 @@ class RuntimeConfig:
     safety_range_m: float = 3.0
     """Raw points farther than this from the robot (each axis) are not handed to the safety filter:
     its slowing ramp ends at 1.2 m from the footprint."""
-    startup_grace_s: float = 3.0
-    """A stream that has sent nothing this long after the start is a fault (before: waiting)."""
+    startup_grace_s: float = 5.0
+    """Until every stream has once been fresh, a missing or stale stream is not yet a fault, only a reason
+    not to move; after this long it is (loading compiled kernels and the policy takes seconds)."""
     odometry_history_s: float = 2.0
     """Poses kept for placing sweeps and frames at their stamps."""
     extrapolate_max_s: float = 0.3
@@ -73,7 +74,9 @@ class PlannedCommand:
 
     twist: np.ndarray
     t_s: float
-    """When it was computed."""
+    """The policy step it belongs to (its staleness counts from here)."""
+    ready_s: float
+    """When it was ready (the end of the computation)."""
     lidar_stamp_s: float
     """Newest sweep in the BEV it was computed from."""
 
@@ -113,6 +116,8 @@ class Runtime:
         self._perception = threading.Lock()
         self._history: deque[Odometry] = deque()
         self._seen: dict[str, float] = {}
+        self._fresh = dict.fromkeys(STREAMS, False)
+        self._started = False
         self._near_points: np.ndarray = np.zeros((0, 3))
         self._stack: deque[np.ndarray] = deque(maxlen=FRAME_STACK)
         self._command: PlannedCommand | None = None
@@ -128,7 +133,7 @@ class Runtime:
         self.latencies_s: list[float] = []
         """Per new sweep: from its stamp to the first command computed from a BEV containing it."""
         self.command_delays_s: list[float] = []
-        """Per new controller command: from its computation to the first control step that sent it."""
+        """Per new controller command: from when it was ready to the first control step that sent it."""
         self._last_used_command_s = -math.inf
         self.errors: list[str] = []
         """Exceptions caught in the loops (each also a fault)."""
@@ -223,19 +228,19 @@ class Runtime:
     def check_health(self, now_s: float) -> None:
         """Staleness of every stream and the backend's connection, as faults."""
         cfg = self.config
+        starting = not self._started and now_s - self.start_s <= cfg.startup_grace_s
         for stream in STREAMS:
             msg = self._read(stream, now_s)
             key = f"{stream}_stale"
             bound = cfg.stale.for_stream(stream)
-            if msg is None:
-                if now_s - self.start_s > cfg.startup_grace_s:
-                    self.fault(key, f"no {stream} message since the start", now_s)
-                continue
-            age = now_s - msg.stamp_s
-            if age > bound:
-                self.fault(key, f"newest {stream} message is {age:.2f} s old (bound {bound:.2f} s)", now_s)
-            else:
+            age = math.inf if msg is None else now_s - msg.stamp_s
+            self._fresh[stream] = age <= bound
+            if self._fresh[stream]:
                 self.clear(key, now_s)
+            elif not starting:
+                self.fault(key, f"no {stream} message since the start" if msg is None else
+                           f"newest {stream} message is {age:.2f} s old (bound {bound:.2f} s)", now_s)
+        self._started = self._started or self.ready
         health = self.backend.health()
         if self.injector is not None:
             health = self.injector.health(health, now_s)
@@ -302,9 +307,10 @@ class Runtime:
                 self._record("odometry", odo)
         reading: HandleReading | None = self._read("handle", now_s)
         if self._new("handle", reading):
-            with self._perception:
-                self.pipeline.on_handle(reading)
-                error = self.pipeline.handle_error
+            # no perception lock: on_handle only swaps the handler estimate (one reference), so the 18 Hz
+            # loop never waits for a voxel-map update or a camera frame
+            self.pipeline.on_handle(reading)
+            error = self.pipeline.handle_error
             if error is not None:
                 self.fault("handle_invalid", error, now_s)
             else:
@@ -360,7 +366,7 @@ class Runtime:
             return
         self.clear("policy_invalid", now_s)
         with self._lock:
-            self._command = PlannedCommand(twist=twist, t_s=now_s, lidar_stamp_s=lidar_stamp)
+            self._command = PlannedCommand(twist=twist, t_s=now_s, ready_s=self.clock.now(), lidar_stamp_s=lidar_stamp)
             if decision.turn_taken:
                 self._apply(self.machine.turn_taken(now_s))
         if lidar_stamp > self._last_latency_stamp:
@@ -382,7 +388,7 @@ class Runtime:
         requested = np.zeros(3)
         sent = np.zeros(3)
         interventions: list[str] = []
-        if moving and command is not None:
+        if moving and command is not None and self.ready:
             age = now_s - command.t_s
             if age > self.config.stale.command_s:
                 self.fault("command_stale", f"newest command is {age:.2f} s old (bound "
@@ -390,9 +396,9 @@ class Runtime:
             else:
                 self.clear("command_stale", now_s)
                 requested = command.twist
-                if command.t_s > self._last_used_command_s:
-                    self._last_used_command_s = command.t_s
-                    self.command_delays_s.append(self.clock.now() - command.t_s)
+                if command.ready_s > self._last_used_command_s:
+                    self._last_used_command_s = command.ready_s
+                    self.command_delays_s.append(self.clock.now() - command.ready_s)
                 pose, _ = self.pose_at(now_s)
                 pts = self._near_points
                 body = np.column_stack([world_to_body(pose, pts[:, :2]), pts[:, 2]]) if len(pts) else pts
@@ -426,3 +432,9 @@ class Runtime:
     @property
     def mode(self) -> Mode:
         return self.machine.mode
+
+    @property
+    def ready(self) -> bool:
+        """Every stream is fresh: the robot may move (before this, the start-up waits without a fault for
+        up to ``startup_grace_s``)."""
+        return all(self._fresh.values())

@@ -172,6 +172,8 @@ class ThreadScheduler:
             on_step: Callable[[float], None] | None = None, poll_s: float = 0.05) -> float:
         """Start the loop threads and wait until ``until_s`` or ``done()``; Ctrl-C stops the robot first."""
         rt = self.runtime
+        for name, _, _ in rt.loops():  # first ticks load compiled kernels and the policy: not in the loops' time
+            _timed(rt, self.stats[name], rt.clock.now())
         for name, period, trigger in rt.loops():
             th = threading.Thread(target=self._worker, args=(name, period, trigger), name=f"milo-{name}", daemon=True)
             self._threads.append(th)

@@ -32,8 +32,8 @@ class SessionConfig:
     speed_mps: float = 0.9
     """Walking speed at the start (the D-pad changes it)."""
     injections: tuple[Injection, ...] = ()
-    until_s: float = math.inf
-    """Stop the run at this backend time even if the backend has more (real robot: Ctrl-C instead)."""
+    max_duration_s: float = math.inf
+    """End the run this long after its start even if the backend has more (real robot: Ctrl-C instead)."""
     auto_resume_s: float | None = 2.0
     """Simulated handler: press centre this long after the runtime has become healthy again and waits
     for it (None: never; a real handler presses it themselves)."""
@@ -98,7 +98,7 @@ def _injection_results(injector: FaultInjector, runtime: Runtime) -> list[dict[s
 def run_session(backend: RobotBackend, controller: NavController, pipeline: PerceptionPipeline,
                 config: SessionConfig | None = None, sinks: tuple[Any, ...] = (),
                 on_step: Callable[[Runtime, float], None] | None = None) -> SessionResult:
-    """Run ``controller`` on ``backend`` until the backend finishes, ``until_s`` or Ctrl-C."""
+    """Run ``controller`` on ``backend`` until the backend finishes, ``max_duration_s`` or Ctrl-C."""
     import time
 
     cfg = config or SessionConfig()
@@ -135,7 +135,7 @@ def run_session(backend: RobotBackend, controller: NavController, pipeline: Perc
     t0, w0 = backend.clock.now(), time.perf_counter()
     error = None
     try:
-        end = scheduler.run(until_s=cfg.until_s, done=done, on_step=step)
+        end = scheduler.run(until_s=t0 + cfg.max_duration_s, done=done, on_step=step)
     except KeyboardInterrupt:
         runtime.shutdown("interrupted (Ctrl-C)")
         backend.close()
