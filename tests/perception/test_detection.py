@@ -8,6 +8,7 @@ from milo.perception.camera import PinholeCamera
 from milo.perception.detection import (
     PERSON,
     Detection,
+    HogConfig,
     HogPeopleDetector,
     floor_projection_pedestrian,
     link_detections,
@@ -54,3 +55,12 @@ def test_person_box_on_a_lidar_object_turns_it_into_a_pedestrian():
 def test_hog_returns_person_boxes(demo_frame):
     dets = HogPeopleDetector().detect(demo_frame.image)
     assert all(d.label == PERSON and 0.0 <= d.score <= 1.0 for d in dets)
+
+
+def test_hog_searches_only_the_top_of_the_frame(demo_frame):
+    image = demo_frame.image.copy()
+    det = HogPeopleDetector(HogConfig(search_rows_fraction=0.5))
+    before = det.detect(image)
+    image[200:] = np.random.default_rng(0).integers(0, 256, image[200:].shape, dtype=np.uint8)
+    assert det.detect(image) == before
+    assert all(d.box_px[3] <= 200 for d in before)

@@ -60,6 +60,11 @@ class HogConfig:
     """Pyramid scale step."""
     min_margin: float = 0.3
     """SVM margin below which a window is discarded."""
+    search_rows_fraction: float = 0.5
+    """Only windows within this top share of the frame are searched (4x cheaper at 0.5). With the
+    default camera (0.36 m up, pitched 15 degrees down, 48 degrees tall) a window reaching below the
+    middle row frames a person standing within 2.7 m, of whom the camera sees the lowest 0.75 m only;
+    a whole person is in view only beyond ~8.5 m, about 100 px tall, in the top third."""
 
 
 class HogPeopleDetector:
@@ -75,9 +80,10 @@ class HogPeopleDetector:
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         image = check_rgb(image, "HOG detection")
+        rows = max(1, round(image.shape[0] * self.config.search_rows_fraction))
         s = self.config.win_stride_px
-        boxes, weights = self._hog.detectMultiScale(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), winStride=(s, s),
-                                                    scale=self.config.scale)
+        boxes, weights = self._hog.detectMultiScale(cv2.cvtColor(image[:rows], cv2.COLOR_RGB2GRAY),
+                                                    winStride=(s, s), scale=self.config.scale)
         out = []
         for (x, y, w, h), m in zip(boxes, np.asarray(weights).reshape(-1), strict=True):
             if m >= self.config.min_margin:
