@@ -4,8 +4,10 @@ primitive tested against every ray, the camera's colours, texture, shading and n
 full-size NumPy passes.
 
 It is the baseline ``bench/sim_sensors.py`` reports its speed-up over and what the tests compare
-the fast kernels with (same geometry and colours; the camera noise is drawn differently). The
-functions read the world, configuration and raster of a ``SimSensors``, so both see one scene.
+the fast kernels with (same geometry and colours; the camera noise is drawn differently).
+``ReferenceSimSensors`` reads the world, configuration, seed and raster of a ``SimSensors``, so
+both see one scene, and precomputes what the old ``SimSensors`` did (ray directions, the wall
+distance field), so its cost is the old cost.
 """
 
 from __future__ import annotations
@@ -153,34 +155,6 @@ def _ensure_2d(a: np.ndarray, cols: int) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, cols))
 
 
-def _primitives(sensors: SimSensors, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-    boxes = [(*o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1], o.height_m)
-             for o in sensors.world.obstacles if o.shape == "box"]
-    cyl = [(*o.center, o.radius_m, o.height_m, 0.0) for o in sensors.world.obstacles if o.shape == "cylinder"]
-    for tr in sensors.world.pedestrians:
-        p = tr.position(t_s)
-        if p is not None:
-            cyl.append((p[0], p[1], tr.radius_m, tr.height_m, 1.0))
-    return _ensure_2d(np.array(boxes, dtype=np.float64), 6), _ensure_2d(np.array(cyl, dtype=np.float64), 5)
-
-
-def reference_cast(sensors: SimSensors, origins: np.ndarray, dirs: np.ndarray, max_range_m: float, t_s: float):
-    """(t, kind, primitive index, horizontal normal) of every ray, each cast on its own."""
-    boxes, cyl = _primitives(sensors, t_s)
-    r = sensors.raster
-    n = len(dirs)
-    out_t = np.empty(n)
-    out_kind = np.empty(n, dtype=np.int8)
-    out_id = np.empty(n, dtype=np.int32)
-    out_n = np.empty((n, 2))
-    free = (r.labels != Label.WALL).astype(np.uint8)
-    wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
-    reference_cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs), max_range_m, r.labels, wall_dist,
-                        r.origin_xy_m[0], r.origin_xy_m[1], r.res_m, sensors.scene.wall_height_m, boxes, cyl,
-                        out_t, out_kind, out_id, out_n)
-    return out_t, out_kind, out_id, out_n
-
-
 def _rays_world(pose: np.ndarray, dirs_body: np.ndarray) -> np.ndarray:
     c, s = math.cos(pose[2]), math.sin(pose[2])
     out = np.empty_like(dirs_body)
@@ -217,86 +191,119 @@ def _texture(x: np.ndarray, y: np.ndarray, cell_m: float) -> np.ndarray:
     return ((h % 1000) / 500.0 - 1.0).astype(np.float64)
 
 
-def _lidar_rays(sensors: SimSensors) -> tuple[np.ndarray, np.ndarray]:
-    cfg = sensors.lidar_config
-    az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
-    el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
-    a, e = np.meshgrid(az, el, indexing="ij")
-    dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
-    frac = (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps
-    return dirs, np.repeat(-cfg.sweep_s * (1.0 - frac), cfg.rings)
-
-
-def reference_lidar(sensors: SimSensors, pose: np.ndarray, t_s: float,
-                    twist: np.ndarray = (0.0, 0.0, 0.0)) -> LidarScan:
-    """``SimSensors.lidar`` as it was: the pedestrians on their tracks."""
-    cfg = sensors.lidar_config
-    pose = np.asarray(pose, dtype=np.float64)
-    twist = np.asarray(twist, dtype=np.float64)
-    d, dt = _lidar_rays(sensors)
-    ray_pose = integrate_twist(np.broadcast_to(pose, (len(dt), 3)), np.broadcast_to(twist, (len(dt), 3)), dt)
-    mount = np.broadcast_to(np.asarray(cfg.mount_xyz_m), (len(dt), 3))
-    origins = _body_to_world3(ray_pose, mount)
-    c, s = np.cos(ray_pose[:, 2]), np.sin(ray_pose[:, 2])
-    dirs = np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
-    t, kind, _, _ = reference_cast(sensors, origins, dirs, cfg.max_range_m, t_s)
-    rng = np.random.default_rng([sensors.seed, 1, int(round(t_s * 1e6))])
-    hit = kind != HIT_NONE
-    beyond = (t - cfg.reliable_range_m) / (cfg.max_range_m - cfg.reliable_range_m)
-    keep_p = np.where(t <= cfg.reliable_range_m, 1.0, 1.0 - beyond * (1.0 - cfg.far_keep_probability))
-    keep = hit & (rng.random(len(t)) < keep_p)
-    rng_m = t[keep] + rng.normal(0.0, 1.0, keep.sum()) * (cfg.noise_m + cfg.noise_per_m * t[keep])
-    pts = origins[keep] + rng_m[:, None] * dirs[keep]
-    if cfg.motion_distortion:
-        pts = _redistort(pts, ray_pose[keep], pose)
-    sensor = _body_to_world3(pose, np.asarray(cfg.mount_xyz_m, dtype=np.float64))
-    return LidarScan(points_odom_m=pts.astype(np.float32), point_dt_s=dt[keep].astype(np.float32), stamp_s=t_s,
-                     sensor_origin_m=(float(sensor[0]), float(sensor[1]), float(sensor[2])))
-
-
-def reference_camera_frame(sensors: SimSensors, pose: np.ndarray, t_s: float) -> CameraFrame:
-    """``SimSensors.camera_frame`` as it was: the pedestrians on their tracks."""
-    pose = np.asarray(pose, dtype=np.float64)
-    cam = sensors.camera
-    h, w_px = cam.shape
-    v, u = np.mgrid[0:h, 0:w_px]
-    dirs = _rays_world(pose, cam.pixel_rays_body(u + 0.5, v + 0.5).reshape(-1, 3))
-    origin = _body_to_world3(pose, np.asarray(cam.extrinsics.position_m, dtype=np.float64))
-    origins = np.broadcast_to(origin, dirs.shape)
-    t, kind, idx, normal = reference_cast(sensors, origins, dirs, sensors.scene.camera_max_range_m, t_s)
-    hit = origins + t[:, None] * dirs
-    rgb = np.broadcast_to(_SKY_COLOUR, dirs.shape).copy()
-    rgb *= (0.85 + 0.15 * (1.0 - np.clip(dirs[:, 2] * 3.0, 0.0, 1.0)))[:, None]
-    g = kind == HIT_GROUND
-    labels = sensors.raster.label_at(hit[g, :2])
-    walk = labels == Label.WALKABLE
-    tex = _texture(hit[g, 0], hit[g, 1], 0.08)
-    base = np.where(walk[:, None], _GROUND_COLOURS[int(Label.WALKABLE)], _GROUND_COLOURS[int(Label.OFFROAD)])
-    amp = np.where(walk, 10.0, 22.0)
-    rgb[g] = base + (amp * tex)[:, None]
-    light = np.array([-0.6, 0.8])
-    shade = 0.6 + 0.4 * np.abs(normal @ light)
-    w = kind == HIT_WALL
-    stripes = ((np.floor(hit[w, 2] / 0.15)).astype(np.int64) % 2) * 10.0
-    rgb[w] = _WALL_COLOUR * shade[w, None] + stripes[:, None]
-    b = kind == HIT_BOX
-    rgb[b] = _BOX_COLOUR * shade[b, None]
-    cy = kind == HIT_CYLINDER
-    rgb[cy] = _CYLINDER_COLOUR * shade[cy, None]
-    p = kind == HIT_PEDESTRIAN
-    z = hit[p, 2]
-    shirt = _SHIRT_COLOURS[idx[p] % len(_SHIRT_COLOURS)]
-    person = np.where((z < 0.85)[:, None], np.array([45.0, 45.0, 70.0]), shirt)
-    person = np.where((z > 1.5)[:, None], np.array([215.0, 175.0, 140.0]), person)
-    rgb[p] = person * shade[p, None]
-    rng = np.random.default_rng([sensors.seed, 2, int(round(t_s * 1e6))])
-    image = rgb.reshape(h, w_px, 3) + rng.normal(0.0, sensors.scene.image_noise_std, (h, w_px, 3))
-    return CameraFrame(image=np.clip(image, 0, 255).astype(np.uint8), camera=cam, stamp_s=t_s)
-
-
 def _redistort(points: np.ndarray, ray_pose: np.ndarray, end_pose: np.ndarray) -> np.ndarray:
     c, s = np.cos(ray_pose[:, 2]), np.sin(ray_pose[:, 2])
     dx, dy = points[:, 0] - ray_pose[:, 0], points[:, 1] - ray_pose[:, 1]
     bx, by = c * dx + s * dy, -s * dx + c * dy
     ce, se = math.cos(end_pose[2]), math.sin(end_pose[2])
     return np.stack([end_pose[0] + ce * bx - se * by, end_pose[1] + se * bx + ce * by, points[:, 2]], axis=1)
+
+
+class ReferenceSimSensors:
+    """The old ``SimSensors`` LiDAR and camera over the scene of ``sensors`` (pedestrians on their tracks)."""
+
+    def __init__(self, sensors: SimSensors) -> None:
+        self.sensors = sensors
+        cfg = sensors.lidar_config
+        az = np.linspace(-math.pi, math.pi, cfg.azimuth_steps, endpoint=False)
+        el = np.linspace(*cfg.elevation_range_rad, cfg.rings)
+        a, e = np.meshgrid(az, el, indexing="ij")
+        self._lidar_dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
+        frac = (np.arange(cfg.azimuth_steps) + 1) / cfg.azimuth_steps
+        self._lidar_dt = np.repeat(-cfg.sweep_s * (1.0 - frac), cfg.rings)
+        h, w = sensors.camera.shape
+        v, u = np.mgrid[0:h, 0:w]
+        self._cam_dirs = sensors.camera.pixel_rays_body(u + 0.5, v + 0.5).reshape(-1, 3)
+        self._wall_dist: np.ndarray | None = None
+
+    def _primitives(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        world = self.sensors.world
+        boxes = [(*o.center, o.yaw_rad, 0.5 * o.size_m[0], 0.5 * o.size_m[1], o.height_m)
+                 for o in world.obstacles if o.shape == "box"]
+        cyl = [(*o.center, o.radius_m, o.height_m, 0.0) for o in world.obstacles if o.shape == "cylinder"]
+        for tr in world.pedestrians:
+            p = tr.position(t_s)
+            if p is not None:
+                cyl.append((p[0], p[1], tr.radius_m, tr.height_m, 1.0))
+        return _ensure_2d(np.array(boxes, dtype=np.float64), 6), _ensure_2d(np.array(cyl, dtype=np.float64), 5)
+
+    def cast(self, origins: np.ndarray, dirs: np.ndarray, max_range_m: float, t_s: float):
+        """(t, kind, primitive index, horizontal normal) of every ray, each cast on its own."""
+        boxes, cyl = self._primitives(t_s)
+        r = self.sensors.raster
+        n = len(dirs)
+        out_t = np.empty(n)
+        out_kind = np.empty(n, dtype=np.int8)
+        out_id = np.empty(n, dtype=np.int32)
+        out_n = np.empty((n, 2))
+        if self._wall_dist is None:
+            free = (r.labels != Label.WALL).astype(np.uint8)
+            self._wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
+        reference_cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs), max_range_m, r.labels,
+                            self._wall_dist, r.origin_xy_m[0], r.origin_xy_m[1], r.res_m,
+                            self.sensors.scene.wall_height_m, boxes, cyl, out_t, out_kind, out_id, out_n)
+        return out_t, out_kind, out_id, out_n
+
+    def lidar(self, pose: np.ndarray, t_s: float, twist: np.ndarray = (0.0, 0.0, 0.0)) -> LidarScan:
+        """The old ``SimSensors.lidar``."""
+        cfg = self.sensors.lidar_config
+        pose = np.asarray(pose, dtype=np.float64)
+        twist = np.asarray(twist, dtype=np.float64)
+        dt = self._lidar_dt
+        ray_pose = integrate_twist(np.broadcast_to(pose, (len(dt), 3)), np.broadcast_to(twist, (len(dt), 3)), dt)
+        mount = np.broadcast_to(np.asarray(cfg.mount_xyz_m), (len(dt), 3))
+        origins = _body_to_world3(ray_pose, mount)
+        d = self._lidar_dirs
+        c, s = np.cos(ray_pose[:, 2]), np.sin(ray_pose[:, 2])
+        dirs = np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+        t, kind, _, _ = self.cast(origins, dirs, cfg.max_range_m, t_s)
+        rng = np.random.default_rng([self.sensors.seed, 1, int(round(t_s * 1e6))])
+        hit = kind != HIT_NONE
+        beyond = (t - cfg.reliable_range_m) / (cfg.max_range_m - cfg.reliable_range_m)
+        keep_p = np.where(t <= cfg.reliable_range_m, 1.0, 1.0 - beyond * (1.0 - cfg.far_keep_probability))
+        keep = hit & (rng.random(len(t)) < keep_p)
+        rng_m = t[keep] + rng.normal(0.0, 1.0, keep.sum()) * (cfg.noise_m + cfg.noise_per_m * t[keep])
+        pts = origins[keep] + rng_m[:, None] * dirs[keep]
+        if cfg.motion_distortion:
+            pts = _redistort(pts, ray_pose[keep], pose)
+        sensor = _body_to_world3(pose, np.asarray(cfg.mount_xyz_m, dtype=np.float64))
+        return LidarScan(points_odom_m=pts.astype(np.float32), point_dt_s=dt[keep].astype(np.float32), stamp_s=t_s,
+                         sensor_origin_m=(float(sensor[0]), float(sensor[1]), float(sensor[2])))
+
+    def camera_frame(self, pose: np.ndarray, t_s: float) -> CameraFrame:
+        """The old ``SimSensors.camera_frame``."""
+        pose = np.asarray(pose, dtype=np.float64)
+        cam = self.sensors.camera
+        dirs = _rays_world(pose, self._cam_dirs)
+        origin = _body_to_world3(pose, np.asarray(cam.extrinsics.position_m, dtype=np.float64))
+        origins = np.broadcast_to(origin, dirs.shape)
+        t, kind, idx, normal = self.cast(origins, dirs, self.sensors.scene.camera_max_range_m, t_s)
+        hit = origins + t[:, None] * dirs
+        rgb = np.broadcast_to(_SKY_COLOUR, dirs.shape).copy()
+        rgb *= (0.85 + 0.15 * (1.0 - np.clip(dirs[:, 2] * 3.0, 0.0, 1.0)))[:, None]
+        g = kind == HIT_GROUND
+        labels = self.sensors.raster.label_at(hit[g, :2])
+        walk = labels == Label.WALKABLE
+        tex = _texture(hit[g, 0], hit[g, 1], 0.08)
+        base = np.where(walk[:, None], _GROUND_COLOURS[int(Label.WALKABLE)], _GROUND_COLOURS[int(Label.OFFROAD)])
+        amp = np.where(walk, 10.0, 22.0)
+        rgb[g] = base + (amp * tex)[:, None]
+        light = np.array([-0.6, 0.8])
+        shade = 0.6 + 0.4 * np.abs(normal @ light)
+        w = kind == HIT_WALL
+        stripes = ((np.floor(hit[w, 2] / 0.15)).astype(np.int64) % 2) * 10.0
+        rgb[w] = _WALL_COLOUR * shade[w, None] + stripes[:, None]
+        b = kind == HIT_BOX
+        rgb[b] = _BOX_COLOUR * shade[b, None]
+        cy = kind == HIT_CYLINDER
+        rgb[cy] = _CYLINDER_COLOUR * shade[cy, None]
+        p = kind == HIT_PEDESTRIAN
+        z = hit[p, 2]
+        shirt = _SHIRT_COLOURS[idx[p] % len(_SHIRT_COLOURS)]
+        person = np.where((z < 0.85)[:, None], np.array([45.0, 45.0, 70.0]), shirt)
+        person = np.where((z > 1.5)[:, None], np.array([215.0, 175.0, 140.0]), person)
+        rgb[p] = person * shade[p, None]
+        h, w_px = cam.shape
+        rng = np.random.default_rng([self.sensors.seed, 2, int(round(t_s * 1e6))])
+        image = rgb.reshape(h, w_px, 3) + rng.normal(0.0, self.sensors.scene.image_noise_std, (h, w_px, 3))
+        return CameraFrame(image=np.clip(image, 0, 255).astype(np.uint8), camera=cam, stamp_s=t_s)

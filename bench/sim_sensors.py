@@ -13,7 +13,7 @@ import time
 import numba
 import numpy as np
 from _common import emit, provenance, summary
-from reference_sim_sensors import reference_camera_frame, reference_lidar
+from reference_sim_sensors import ReferenceSimSensors
 
 from milo.perception.evaluate import EvalConfig, follower_for
 from milo.robot.sim_sensors import SimSensors
@@ -44,19 +44,20 @@ def main() -> None:
     times = [2.0 + 0.25 * k for k in range(args.frames)]
     cam_calls = [(follow.pose(t), t) for t in times]
     lidar_calls = [(follow.pose(t), t, follow.twist(t)) for t in times]
-    ref_cam_calls = [(sensors, *c) for c in cam_calls[:args.reference_frames]]
-    ref_lidar_calls = [(sensors, *c) for c in lidar_calls[:args.reference_frames]]
+    reference = ReferenceSimSensors(sensors)
+    ref_cam_calls = cam_calls[:args.reference_frames]
+    ref_lidar_calls = lidar_calls[:args.reference_frames]
     timed_ms(sensors.camera_frame, cam_calls[:1])  # warm-up: JIT compilation, raster, noise table
     timed_ms(sensors.lidar, lidar_calls[:1])
-    timed_ms(reference_camera_frame, ref_cam_calls[:1])
-    timed_ms(reference_lidar, ref_lidar_calls[:1])
+    timed_ms(reference.camera_frame, ref_cam_calls[:1])
+    timed_ms(reference.lidar, ref_lidar_calls[:1])
 
     camera, lidar, ref_camera, ref_lidar = [], [], [], []
     for _ in range(args.repeats):
         camera += timed_ms(sensors.camera_frame, cam_calls)
         lidar += timed_ms(sensors.lidar, lidar_calls)
-        ref_camera += timed_ms(reference_camera_frame, ref_cam_calls)
-        ref_lidar += timed_ms(reference_lidar, ref_lidar_calls)
+        ref_camera += timed_ms(reference.camera_frame, ref_cam_calls)
+        ref_lidar += timed_ms(reference.lidar, ref_lidar_calls)
     points = np.array([len(sensors.lidar(*c).points_odom_m) for c in lidar_calls], dtype=np.float64)
     cam, lid, rcam, rlid = (np.array(v) for v in (camera, lidar, ref_camera, ref_lidar))
     h, w = sensors.camera.shape

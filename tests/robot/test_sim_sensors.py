@@ -20,7 +20,7 @@ from milo.world.model import Obstacle, Path, PedestrianTrack, World
 from milo.world.scenario import load_scenario
 
 sys.path.insert(0, str(FilePath(__file__).resolve().parents[2] / "bench"))
-from reference_sim_sensors import reference_camera_frame, reference_lidar
+from reference_sim_sensors import ReferenceSimSensors
 
 POSE = np.array([3.0, 0.0, 0.0])
 
@@ -178,7 +178,7 @@ def test_handle_reading_reproduces_the_given_angles(sensors):
 
 def test_lidar_matches_the_per_ray_reference(sensors):
     pose, twist = np.array([3.5, 0.1, 0.3]), np.array([0.9, 0.0, 0.4])
-    a, b = sensors.lidar(pose, 4.0, twist), reference_lidar(sensors, pose, 4.0, twist)
+    a, b = sensors.lidar(pose, 4.0, twist), ReferenceSimSensors(sensors).lidar(pose, 4.0, twist)
     assert len(a.points_odom_m) == len(b.points_odom_m)
     np.testing.assert_array_equal(a.point_dt_s, b.point_dt_s)
     err = np.linalg.norm(a.points_odom_m - b.points_odom_m, axis=1)
@@ -191,7 +191,7 @@ def test_camera_matches_the_per_ray_reference_and_noise_is_gaussian(sensors):
     clean = SimSensors(world=sensors.world, seed=3, scene=SceneConfig(image_noise_std=0.0))
     pose = np.array([3.5, 0.1, 0.3])
     a = clean.camera_frame(pose, 4.0).image.astype(int)
-    b = reference_camera_frame(clean, pose, 4.0).image.astype(int)
+    b = ReferenceSimSensors(clean).camera_frame(pose, 4.0).image.astype(int)
     # differences: the foot of the walls (see above) and shirts, coloured by track instead of by cylinder
     assert (np.abs(a - b).max(axis=2) > 1).mean() < 0.005
     noise = sensors.camera_frame(pose, 4.0).image.astype(float) - a
