@@ -113,28 +113,30 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="timed passes over all clouds and commands")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if min(args.clouds, args.commands, args.repeats) < 1:
+        ap.error("--clouds, --commands and --repeats must be >= 1")
 
     rng = np.random.default_rng(args.seed)
     clouds = [sweep(rng, args.points) for _ in range(args.clouds)]
     # The policy's command range: 0.9 + 0.5 a forward, 1.5 a lateral, 0.5 a yaw, a in [-1, 1].
     a = rng.uniform(-1.0, 1.0, (args.clouds, args.commands, 3))
     commands = np.stack([0.9 + 0.5 * a[..., 0], 1.5 * a[..., 1], 0.5 * a[..., 2]], axis=-1)
-    new, ref = SafetyFilter(), ReferenceFilter()
-    new.filter_verbose(commands[0, 0], clouds[0])  # warm-up: loads or compiles the kernel
+    new, ref = SafetyFilter(), ReferenceFilter()  # construction loads or compiles the kernels
+    # Consecutive calls take different clouds: onboard a sweep (5 Hz) meets about two control periods (10 Hz).
+    order = [(i, j) for j in range(args.commands) for i in range(args.clouds)]
 
-    new_ms, ref_ms, agree, intervened = [], [], 0, 0
+    def run(safety: SafetyFilter | ReferenceFilter, times_ms: list[float]) -> list:
+        decisions = []
+        for i, j in order:
+            t0 = time.perf_counter()
+            decisions.append(safety.filter_verbose(commands[i, j], clouds[i]))
+            times_ms.append(1e3 * (time.perf_counter() - t0))
+        return decisions
+
+    new_ms, ref_ms = [], []
     for _ in range(args.repeats):
-        for cloud, cmds in zip(clouds, commands, strict=True):
-            for cmd in cmds:
-                t0 = time.perf_counter()
-                d = new.filter_verbose(cmd, cloud)
-                t1 = time.perf_counter()
-                r = ref.filter_verbose(cmd, cloud)
-                t2 = time.perf_counter()
-                new_ms.append(1e3 * (t1 - t0))
-                ref_ms.append(1e3 * (t2 - t1))
-                agree += same(d, r)
-                intervened += d.intervened
+        new_decisions, ref_decisions = run(new, new_ms), run(ref, ref_ms)
+    agree = sum(same(d, r) for d, r in zip(new_decisions, ref_decisions, strict=True))
     new_ms, ref_ms = np.array(new_ms), np.array(ref_ms)
     emit({
         "benchmark": "safety",
@@ -147,8 +149,8 @@ def main() -> None:
             "filter_verbose_ms": summary(new_ms),
             "reference_filter_verbose_ms": summary(ref_ms),
             "speedup_vs_reference": float(np.median(ref_ms) / np.median(new_ms)),
-            "same_decision_as_reference_share": agree / len(new_ms),
-            "intervened_share": intervened / len(new_ms),
+            "same_decision_as_reference_share": agree / len(order),
+            "intervened_share": sum(d.intervened for d in new_decisions) / len(order),
             "meets_1_ms": bool(np.median(new_ms) <= 1.0),
         },
     })
