@@ -325,15 +325,18 @@ def _mix64(z):
 
 @njit(cache=True, parallel=True)
 def render_camera(dirs_body, column, pose, origin, max_range, rwall, cand, ncand, wall_h, boxes, cylinders, grid,
-                  gox, goy, gres, walkable, colours, shirts, noise_key, noise_std, normals, out):
+                  gox, goy, gres, walkable, colours, noise_key, noise_std, normals, out):
     """The camera image ``out`` (H, W, 3) uint8: pixel k's body ray ``dirs_body[k]`` in its azimuth
-    column ``column[k]``, coloured by what it hits (ground by raster label with an 8 cm texture,
-    shaded walls with 15 cm stripes, boxes, cylinders, people in trousers, shirt and skin, sky),
-    plus Gaussian noise drawn from the quantile table ``normals`` by a hash of ``noise_key`` and k."""
+    column ``column[k]``, coloured by what it hits (``colours`` rows as ``_COLOURS``: ground by raster
+    label with an 8 cm texture, shaded walls with 15 cm stripes, boxes, cylinders, people in trousers,
+    shirt by track and skin, sky), plus Gaussian noise: 12-bit indices into the quantile table
+    ``normals`` from a hash of ``noise_key`` and k."""
     h, w = out.shape[0], out.shape[1]
+    flat = out.reshape(-1)
+    shirts = colours.shape[0] - 8
     c, s = math.cos(pose[2]), math.sin(pose[2])
     inv_res = 1.0 / gres
-    mask = np.uint64(0xFFFF)
+    mask = np.uint64(0xFFF)
     for v in prange(h):
         for u in range(w):
             k = v * w + u
@@ -345,32 +348,33 @@ def render_camera(dirs_body, column, pose, origin, max_range, rwall, cand, ncand
             shade = 0.6 + 0.4 * abs(-0.6 * nx + 0.8 * ny)
             z = origin[2] + t * dz
             if kind == HIT_NONE:
-                row, scale, add = colours[0], 0.85 + 0.15 * (1.0 - min(max(dz * 3.0, 0.0), 1.0)), 0.0
+                ci, scale, add = 0, 0.85 + 0.15 * (1.0 - min(max(dz * 3.0, 0.0), 1.0)), 0.0
             elif kind == HIT_GROUND:
                 x, y = origin[0] + t * dx, origin[1] + t * dy
                 j = int(math.floor((x - gox) * inv_res))
                 i = int(math.floor((y - goy) * inv_res))
                 walk = 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1] and grid[i, j] == walkable
                 tex = ((math.floor(x * 12.5) * 73856093) ^ (math.floor(y * 12.5) * 19349663)) % 1000 / 500.0 - 1.0
-                row, scale, add = colours[1 if walk else 2], 1.0, (10.0 if walk else 22.0) * tex
+                ci, scale, add = (1 if walk else 2), 1.0, (10.0 if walk else 22.0) * tex
             elif kind == HIT_WALL:
-                row, scale, add = colours[3], shade, (math.floor(z / 0.15) % 2) * 10.0
+                ci, scale, add = 3, shade, (math.floor(z / 0.15) % 2) * 10.0
             elif kind == HIT_PEDESTRIAN:
-                row = shirts[idx % shirts.shape[0]] if 0.85 <= z <= 1.5 else colours[6 if z < 0.85 else 7]
+                ci = 8 + idx % shirts if 0.85 <= z <= 1.5 else (6 if z < 0.85 else 7)
                 scale, add = shade, 0.0
             else:
-                row, scale, add = colours[4 if kind == HIT_BOX else 5], shade, 0.0
+                ci, scale, add = (4 if kind == HIT_BOX else 5), shade, 0.0
             bits = _mix64(noise_key ^ np.uint64(k))
             for ch in range(3):
-                val = row[ch] * scale + add + noise_std * normals[(bits >> np.uint64(16 * ch)) & mask]
-                out[v, u, ch] = np.uint8(min(max(val, 0.0), 255.0))
+                val = colours[ci, ch] * scale + add + noise_std * normals[(bits >> np.uint64(12 * ch)) & mask]
+                flat[3 * k + ch] = np.uint8(min(max(val, 0.0), 255.0))
 
 
 @functools.cache
 def _normal_quantiles() -> np.ndarray:
-    """N(0, 1) at the 65,536 quantile midpoints: a 16-bit random index into it is a Gaussian draw."""
+    """N(0, 1) at the 4,096 quantile midpoints (+-3.7 sigma): a 12-bit random index into it is a
+    Gaussian draw, from a table that stays in the L1 cache."""
     nd = statistics.NormalDist()
-    return np.array([nd.inv_cdf((i + 0.5) / 65536) for i in range(65536)], dtype=np.float32)
+    return np.array([nd.inv_cdf((i + 0.5) / 4096) for i in range(4096)], dtype=np.float32)
 
 
 def _body_to_world3(pose: np.ndarray, p_body: np.ndarray) -> np.ndarray:
@@ -427,10 +431,12 @@ _COLOURS = np.array([
     [235.0, 140.0, 30.0],  # cylinder
     [45.0, 45.0, 70.0],  # trousers
     [215.0, 175.0, 140.0],  # skin
+    [40.0, 90.0, 170.0],  # shirts, by pedestrian track index
+    [170.0, 40.0, 60.0],
+    [60.0, 140.0, 80.0],
+    [120.0, 60.0, 150.0],
 ])
 """RGB of the camera's surfaces, in ``render_camera``'s order."""
-_SHIRT_COLOURS = np.array([[40.0, 90.0, 170.0], [170.0, 40.0, 60.0], [60.0, 140.0, 80.0], [120.0, 60.0, 150.0]])
-"""Shirts, by pedestrian track index."""
 
 
 @dataclass(kw_only=True)
@@ -588,8 +594,7 @@ class SimSensors:
         key = np.uint64(self._rng(2, t_s).integers(0, 2**63))
         render_camera(self._cam_dirs, self._cam_column, pose, origin, max_range, rwall, cand, ncand,
                       self.scene.wall_height_m, boxes, cyl, r.labels, r.origin_xy_m[0], r.origin_xy_m[1], r.res_m,
-                      int(Label.WALKABLE), _COLOURS, _SHIRT_COLOURS, key, self.scene.image_noise_std,
-                      _normal_quantiles(), image)
+                      int(Label.WALKABLE), _COLOURS, key, self.scene.image_noise_std, _normal_quantiles(), image)
         return CameraFrame(image=image, camera=self.camera, stamp_s=t_s)
 
     def handle_angles(self) -> tuple[float, float, float]:
