@@ -64,3 +64,9 @@ def test_hog_searches_only_the_top_of_the_frame(demo_frame):
     image[200:] = np.random.default_rng(0).integers(0, 256, image[200:].shape, dtype=np.uint8)
     assert det.detect(image) == before
     assert all(d.box_px[3] <= 200 for d in before)
+
+
+def test_hog_on_a_frame_too_small_for_its_window_finds_nothing_instead_of_crashing():
+    from milo.perception.detection import HogPeopleDetector
+
+    assert HogPeopleDetector().detect(np.zeros((134, 300, 3), np.uint8)) == []

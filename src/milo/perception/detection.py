@@ -81,6 +81,9 @@ class HogPeopleDetector:
     def detect(self, image: np.ndarray) -> list[Detection]:
         image = check_rgb(image, "HOG detection")
         rows = max(1, round(image.shape[0] * self.config.search_rows_fraction))
+        win_w, win_h = self._hog.winSize
+        if rows < win_h or image.shape[1] < win_w:  # no window fits (OpenCV crashes on such an image)
+            return []
         s = self.config.win_stride_px
         boxes, weights = self._hog.detectMultiScale(cv2.cvtColor(image[:rows], cv2.COLOR_RGB2GRAY),
                                                     winStride=(s, s), scale=self.config.scale)
