@@ -67,6 +67,4 @@ def test_hog_searches_only_the_top_of_the_frame(demo_frame):
 
 
 def test_hog_on_a_frame_too_small_for_its_window_finds_nothing_instead_of_crashing():
-    from milo.perception.detection import HogPeopleDetector
-
     assert HogPeopleDetector().detect(np.zeros((134, 300, 3), np.uint8)) == []
