@@ -10,9 +10,11 @@ stream has a newer message (at most once per message); the others at their rates
   its next due time misses that deadline (and skips to the next one); a sensor loop misses one when
   its tick takes longer than the stream's period.
 
-Thread pools are set before the loops start (``configure_threads``): torch's intra-op pool at one
-thread (a policy call took 112 ms with 2 threads beside a busy core, 0.85 ms with 1), numba's and
-OpenCV's per loop thread.
+Thread pools are set before the loops start (``configure_threads``), one thread each, in both modes:
+torch's intra-op pool (a policy call took 112 ms with 2 threads beside a busy core, 0.85 ms with 1),
+numba's per loop thread (its parallel kernels were slower on 2 threads than on 1 here: one simulator
+step of one env 5.1 against 0.1 ms, a synthetic LiDAR sweep 16.8 against 5.5 ms, a camera frame 41
+against 33 ms) and OpenCV's.
 """
 
 from __future__ import annotations

@@ -130,7 +130,7 @@ def run_session(backend: RobotBackend, controller: NavController, pipeline: Perc
     else:
         if not isinstance(backend, Steppable):
             raise TypeError(f"backend {backend.name!r} needs real time")
-        configure_threads(torch_threads=1, numba_threads=None)
+        configure_threads(torch_threads=1, numba_threads=1)
         scheduler = SimScheduler(runtime)
     t0, w0 = backend.clock.now(), time.perf_counter()
     error = None
