@@ -59,12 +59,14 @@ def _worlds(args: argparse.Namespace) -> list[tuple[str, Any]]:
     return out
 
 
-def _pipeline(args: argparse.Namespace) -> Any:
+def _pipeline(args: argparse.Namespace, synthetic: bool) -> Any:
+    """The perception pipeline the options name; ``synthetic``: the images come from the sim backend."""
     from milo.perception.errors import BackendUnavailableError, MissingWeightsError
     from milo.perception.models import build_pipeline
 
+    detector = args.detector or ("lidar" if synthetic else "hog")
     try:
-        return build_pipeline(segmenter=args.segmenter, detector=args.detector, depth=args.depth,
+        return build_pipeline(segmenter=args.segmenter, detector=detector, depth=args.depth,
                               allow_download=args.allow_download)
     except (MissingWeightsError, BackendUnavailableError, ValueError) as e:
         raise UsageError(str(e)) from e
@@ -145,7 +147,7 @@ def _guide(args: argparse.Namespace) -> int:
     _session_config(args, 0.9)  # every --inject is checked before anything starts
     controller = _controller(args.controller, args.policy)
     worlds = _worlds(args)
-    template = _pipeline(args)
+    template = _pipeline(args, synthetic=args.robot == "sim")
     out = Path(args.out)
     episodes_per = args.generated or args.episodes
     single = len(worlds) * episodes_per == 1
@@ -263,7 +265,9 @@ def _replay(args: argparse.Namespace) -> int:
     if not recording.odometry:
         raise UsageError(f"{args.recording}: the recording holds no odometry, nothing to replay")
     controller = _controller(args.controller, args.policy)
-    template = _pipeline(args)
+    recorded = recording.config.get("backend", {}).get("backend") if isinstance(recording.config.get("backend"),
+                                                                                dict) else None
+    template = _pipeline(args, synthetic=recorded == "sim")
     backend = ReplayBackend(recording, clock=RealClock() if args.realtime else None)
     speed = float(recording.config.get("speed_mps", 0.9))
     sinks: list[Any] = []
@@ -314,8 +318,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default=None, help="policy file (default: $MILO_POLICY or the newest policies/*.pt)")
     p.add_argument("--segmenter", default="colour", choices=["colour", "segformer", "sam"],
                    help="walkable segmentation (colour: weight-free default)")
-    p.add_argument("--detector", default="hog", choices=["lidar", "hog", "yolo"],
-                   help="camera detector beside the LiDAR clusters (lidar: none)")
+    p.add_argument("--detector", default=None, choices=["lidar", "hog", "yolo"],
+                   help="camera detector beside the LiDAR clusters (lidar: none). Default: hog on real camera "
+                        "images, lidar on the sim backend's synthetic ones (HOG finds none of its flat-shaded "
+                        "people, so it would cost 30-50 ms a frame for nothing)")
     p.add_argument("--depth", default="none", choices=["none", "depth-anything"],
                    help="pedestrian distance for camera-only people (none: floor projection)")
     p.add_argument("--allow-download", action="store_true", help="let model weights come from the hub")
