@@ -9,6 +9,7 @@ at which the safety filter changed the command.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,44 @@ import numpy as np
 from milo.eval.metrics import EpisodeTrace, episode_metrics
 from milo.eval.scene import SceneGeometry
 from milo.nav.safety import Intervention
+from milo.perception.pipeline import CameraAnalysis, FusedBev
+from milo.perception.segmentation import SegmentationResult
 from milo.robot.sim import SimBackend
+from milo.spec import Label
+
+
+class OraclePerception:
+    """Perfect perception for diagnostics: the BEV the simulator itself renders at each policy step, in
+    place of the fused one, so a run separates what perception costs from what the runtime and the
+    simulated body cost. It takes the pipeline's place in the runtime (same calls, sensors ignored)."""
+
+    def __init__(self, backend: SimBackend, viewport_m: float = 4.0) -> None:
+        self.backend = backend
+        self.viewport_m = viewport_m
+        self.timings_s: dict[str, list[float]] = {}
+        self.handle_error: str | None = None
+        self.lidar_stamp_s = -math.inf
+        self.camera_stamp_s = -math.inf
+
+    def on_lidar(self, scan: Any, pose: np.ndarray, twist: np.ndarray) -> None:
+        self.lidar_stamp_s = scan.stamp_s
+
+    def analyse_camera(self, frame: Any) -> CameraAnalysis:
+        return CameraAnalysis(segmentation=SegmentationResult(mask=np.zeros(frame.camera.shape, bool),
+                                                              method="oracle", degraded=False), detections=[])
+
+    def integrate_camera(self, frame: Any, analysis: CameraAnalysis, pose: np.ndarray) -> None:
+        self.camera_stamp_s = frame.stamp_s
+
+    def on_handle(self, reading: Any) -> None:
+        """The simulator draws the handler where it is."""
+
+    def bev(self, pose: np.ndarray, t_s: float) -> FusedBev:
+        return FusedBev(labels=self.backend.true_bev(pose, self.viewport_m), degraded=("oracle perception",),
+                        pedestrians=(), handler=None)
+
+    def walkable(self, pose: np.ndarray, viewport_m: float) -> np.ndarray:
+        return self.backend.true_bev(pose, viewport_m) == Label.WALKABLE
 
 
 def score_sim_run(backend: SimBackend, interventions: list[list[str]] | None = None) -> dict[str, Any]:

@@ -29,6 +29,7 @@ from milo.perception.types import DpadPress, Odometry
 from milo.rates import RATES
 from milo.robot.base import BackendError, BackendHealth, RealClock, RobotBackend, SimClock
 from milo.robot.sim_sensors import LidarConfig, SceneConfig, SimSensors
+from milo.spec import BEV_SIZE_PX, metres_per_px
 from milo.world.model import DpadButton, World
 
 SIM_ACTUATOR = VelocityLimits(forward_action_scale_mps=2.0, max_lateral_mps=2.5, max_yaw_radps=1.0)
@@ -306,6 +307,25 @@ class SimBackend(RobotBackend):
         env = self.env
         return GroundTruthMap(grid=env.grids[0].copy(), origin_xy_m=env.grid_origins[0].copy(), res_m=env.cfg.map_res_m,
                               obstacles=env.obstacles[0, : env.n_obstacles[0]].copy())
+
+    def true_bev(self, pose: np.ndarray, viewport_m: float, size_px: int = BEV_SIZE_PX) -> np.ndarray:
+        """(size_px, size_px) BEV labels of the simulator's state now (true ground, no segmentation gaps)
+        for a robot at ``pose``: what perfect perception would give (diagnostics, ``milo guide --perception
+        oracle``)."""
+        from milo.sim import kernels
+
+        env = self.env
+        labels = np.empty((size_px, size_px), dtype=np.uint8)
+        pose = np.asarray(pose, dtype=np.float64)
+        n_obs = int(env.n_obstacles[0])
+        peds = self._pedestrians()
+        g = env.cfg.geometry
+        kernels.render_labels(
+            labels, env.grids[0], env.grid_origins[0, 0], env.grid_origins[0, 1], env.cfg.map_res_m,
+            kernels.TRUE_GROUND_LUT, pose[0], pose[1], pose[2], metres_per_px(viewport_m, size_px),
+            env.obstacles[0] if n_obs else np.zeros((1, 6)), n_obs, peds if len(peds) else np.zeros((1, 3)),
+            env.handlers[0].copy(), pose, g.half_length_m, g.half_width_m, True)
+        return labels
 
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name, "world": self.world.name, "seed": self.seed, "episode": self.episode,

@@ -128,7 +128,7 @@ def _check_speed(speed: float | None) -> None:
 
 def _guide(args: argparse.Namespace) -> int:
     from milo.eval.metrics import summarize
-    from milo.eval.sil import poses, score_sim_run
+    from milo.eval.sil import OraclePerception, poses, score_sim_run
     from milo.robot.base import BackendError, RealClock, SimClock, backend_class
     from milo.robot.sim import SENSOR_SETS
     from milo.runtime.movie import MovieSink
@@ -137,6 +137,8 @@ def _guide(args: argparse.Namespace) -> int:
 
     if args.robot == "replay":
         raise UsageError("--robot replay: use `milo replay FILE.mcap`")
+    if args.perception == "oracle" and args.robot != "sim":
+        raise UsageError("--perception oracle needs --robot sim (it reads the simulator's state)")
     _check_speed(args.speed)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
@@ -188,8 +190,8 @@ def _guide(args: argparse.Namespace) -> int:
             status = _Status(f"{name} #{e}", backend.world.time_limit_s if world is not None else
                              backend.env.max_steps * backend.config.physics_dt_s, not args.quiet)
             try:
-                result = run_session(backend, controller, _fresh_pipeline(template), cfg, sinks=tuple(sinks),
-                                     on_step=status)
+                pipeline = OraclePerception(backend) if args.perception == "oracle" else _fresh_pipeline(template)
+                result = run_session(backend, controller, pipeline, cfg, sinks=tuple(sinks), on_step=status)
             finally:
                 status.close()
                 for sink in (recorder, view):
@@ -342,6 +344,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     speed.add_argument("--realtime", action="store_true", help="run on the real clock with threads")
     speed.add_argument("--fast", action="store_true", help="simulated clock, as fast as possible (default)")
     p.add_argument("--duration-s", type=float, default=None, help="end each episode after this many seconds")
+    p.add_argument("--perception", default="pipeline", choices=["pipeline", "oracle"],
+                   help="pipeline: the onboard perception on the sensors (default); oracle: the simulator's own BEV "
+                        "(sim only, a diagnostic that separates perception's errors from the runtime's)")
     p.add_argument("--sensors", default="full", choices=["full", "small"],
                    help="sim backend's synthetic sensors: full (Go2-like) or small (coarse, a few times cheaper)")
     p.add_argument("--inject", action="append", default=[], metavar="FAULT@T_S[+D_S]",
