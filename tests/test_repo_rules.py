@@ -22,7 +22,7 @@ def test_readme_first_screen_has_a_picture_and_exactly_two_commands():
     for pic in re.findall(r"\]\((docs/[^)]+)\)", head):
         assert (ROOT / pic).is_file(), pic
     cmds = _readme_commands()
-    assert len(cmds) == 2 and "milo demo" in cmds[0] and "pytest" in cmds[1]
+    assert len(cmds) == 2 and "milo guide" in cmds[0] and "pytest" in cmds[1]
 
 
 def test_ci_runs_the_readme_test_command():

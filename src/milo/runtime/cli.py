@@ -16,6 +16,9 @@ from typing import Any
 import numpy as np
 
 SCHEMA = "milo.guide/1"
+DEFAULT_SCENARIO = "corridor_oncoming"
+"""What ``milo guide`` runs when no scenario is given: the paper's pedestrian test, a walled corridor with
+two people walking toward the pair."""
 
 
 class UsageError(ValueError):
@@ -48,7 +51,7 @@ def _worlds(args: argparse.Namespace) -> list[tuple[str, Any]]:
     if args.generated:
         return [("generated", None)]
     out = []
-    for item in args.scenario or ["demo_crossing"]:
+    for item in args.scenario or [DEFAULT_SCENARIO]:
         paths = sorted(Path(item).glob("*.yaml")) if Path(item).is_dir() else [item]
         for p in paths:
             try:
@@ -335,7 +338,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("guide", help="run the whole onboard stack on a robot backend (default: a simulated Go2)")
     p.add_argument("--robot", default="sim", help="robot backend: sim (default)")
     p.add_argument("--scenario", nargs="+", default=None,
-                   help="scenario files, shipped names or folders of them (default: demo_crossing)")
+                   help=f"scenario files, shipped names or folders of them (default: {DEFAULT_SCENARIO})")
     p.add_argument("--generated", type=int, default=0, help="N generated worlds instead of scenarios")
     p.add_argument("--episodes", type=int, default=1, help="seeded episodes per scenario")
     p.add_argument("--seed", type=int, default=0, help="seed (episode k meets milo eval's episode k)")
