@@ -35,6 +35,8 @@ class OraclePerception:
         self.handle_error: str | None = None
         self.lidar_stamp_s = -math.inf
         self.camera_stamp_s = -math.inf
+        self.lidar_objects = None
+        """The oracle tracks no objects (the controller gets them drawn in the BEV)."""
 
     def on_lidar(self, scan: Any, pose: np.ndarray, twist: np.ndarray) -> None:
         self.lidar_stamp_s = scan.stamp_s

@@ -106,8 +106,11 @@ class Runtime:
         """Consumers of what the runtime sees and does (the recorder, a movie, a live view): any object
         with some of the methods ``lidar(scan)``, ``odometry(odo)``, ``camera(frame)``, ``handle(reading)``,
         ``dpad(press)``, ``camera_analysis(frame, analysis)``, ``bev(t_s, labels, degraded)``,
-        ``command(t_s, requested, sent, interventions)``, ``state(t_s, data)``, ``fault(t_s, data)``,
-        ``event(t_s, text, level)``; each call must return at once."""
+        ``scene(t_s, pose, fused, lidar_objects)`` (each policy step: the odom pose, the ``FusedBev`` and
+        the pipeline's ``LidarObjects`` or None), ``command(t_s, requested, sent, interventions)``,
+        ``state(t_s, data)``, ``transition(tr)`` (each ``Transition`` of the state machine: presses
+        acknowledged, mode changes, faults), ``fault(t_s, data)``, ``event(t_s, text, level)``; each call
+        must return at once."""
         self.injector = injector
         self.clock = backend.clock
         self.machine = DpadStateMachine(speed_mps, paused=backend.starts_paused, steps=cfg.speed_steps)
@@ -170,6 +173,7 @@ class Runtime:
             return
         self.transitions.extend(transitions)
         for tr in transitions:
+            self._record("transition", tr)
             self._record("event", f"{tr.kind}: {tr.text}", "warning" if tr.kind == "fault" else "info")
         self._record("state", self._state_json())
 
@@ -373,6 +377,7 @@ class Runtime:
             self._last_latency_stamp = lidar_stamp
             self.latencies_s.append(self.clock.now() - lidar_stamp)
         self._record("bev", now_s, fused.labels, fused.degraded)
+        self._record("scene", now_s, pose, fused, self.pipeline.lidar_objects)
 
     def _control(self, now_s: float) -> None:
         presses = self.handle_source.drain_dpad()
