@@ -3,8 +3,9 @@ loop, latency from a LiDAR sweep's stamp to the first command computed from a BE
 from a command to the control step that sends it; then the same stack on the simulated clock (how much
 faster than real time) with and without the recording (what the recording costs).
 
-The robot is the ``sim`` backend with its full-size synthetic sensors, perception the weight-free
-default (colour segmentation, LiDAR clusters + HOG), the controller the shipped policy. Shipped
+The robot is the ``sim`` backend with its full-size synthetic sensors, perception what ``milo guide``
+runs there (colour segmentation, LiDAR clusters; HOG finds no synthetic person), the controller the
+shipped policy. Shipped
 scenarios run back to back until ``--duration-s`` of real time. The reference measured in the same
 run is one policy call alone on an idle loop (torch at 1 thread), against the policy loop's tick.
 
@@ -39,7 +40,7 @@ def _cpu_s() -> float:
     return t.user + t.system
 
 
-def _merge(total: dict[str, LoopStats], stats: dict[str, dict], result) -> None:
+def _merge(total: dict[str, LoopStats], stats: dict[str, dict]) -> None:
     for name, s in stats.items():
         t = total.setdefault(name, LoopStats(name=name, period_s=s["period_s"]))
         t.ticks += s["ticks"]
@@ -54,7 +55,6 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 def realtime(duration_s: float, policy: Path, record_dir: Path) -> dict:
     """Scenarios back to back on the real clock until ``duration_s``."""
     totals: dict[str, LoopStats] = {}
-    walls: dict[str, list[float]] = {}
     latencies, delays, policy_ms = [], [], []
     elapsed, episodes = 0.0, []
     controller = PolicyNav(policy)
@@ -66,12 +66,10 @@ def realtime(duration_s: float, policy: Path, record_dir: Path) -> dict:
         backend = SimBackend(world, seed=0, episode=k // len(scenarios), clock=RealClock())
         remaining = duration_s - elapsed
         with Recorder(record_dir / f"rt_{k}.mcap") as rec:
-            result = run_session(backend, controller, build_pipeline(),
+            result = run_session(backend, controller, build_pipeline(detector="lidar"),
                                  SessionConfig(speed_mps=world.speed_mps, max_duration_s=remaining), sinks=(rec,))
         rt = result.runtime
-        _merge(totals, result.stats, result)
-        for name in result.stats:
-            walls.setdefault(name, [])
+        _merge(totals, result.stats)
         latencies += rt.latencies_s
         delays += rt.command_delays_s
         elapsed += result.duration_s
@@ -104,7 +102,7 @@ def fast(scenario: str, seconds: float, policy: Path, record_dir: Path) -> dict:
         if recording:
             rec = Recorder(record_dir / "fast.mcap").start()
             sinks = (rec,)
-        result = run_session(backend, PolicyNav(policy), build_pipeline(),
+        result = run_session(backend, PolicyNav(policy), build_pipeline(detector="lidar"),
                              SessionConfig(speed_mps=world.speed_mps, max_duration_s=seconds), sinks=sinks)
         if rec is not None:
             rec.close()
@@ -149,7 +147,7 @@ def main() -> None:
         rt = realtime(args.duration_s, policy, folder)
     emit({"benchmark": "guide", **provenance(),
           "config": {"duration_s": args.duration_s, "backend": "sim (full-size synthetic sensors)",
-                     "perception": "weight-free (colour segmentation, LiDAR clusters + HOG)",
+                     "perception": "weight-free (colour segmentation, LiDAR clusters)",
                      "controller": f"policy {policy.name}", "fast_scenario": args.fast_scenario},
           "realtime": rt, "fast": fast_runs,
           "reference_policy_call_alone_ms": reference,
