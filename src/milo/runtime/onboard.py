@@ -20,6 +20,7 @@ and on a simulated clock (``milo.runtime.scheduler``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 from collections import deque
@@ -125,7 +126,6 @@ class Runtime:
         self._stack: deque[np.ndarray] = deque(maxlen=FRAME_STACK)
         self._command: PlannedCommand | None = None
         self._last_latency_stamp = -math.inf
-        self._told_no_turns = False
         self.transitions: list[Transition] = []
         """Everything the state machine did, in order."""
         self.stops: list[StopRecord] = []
@@ -159,7 +159,8 @@ class Runtime:
             try:
                 fn(*args)
             except Exception as e:  # a broken sink is reported and dropped; the loops go on
-                self.sinks.remove(sink)
+                with contextlib.suppress(ValueError):  # another loop may have dropped it first
+                    self.sinks.remove(sink)
                 self.errors.append(f"sink {type(sink).__name__} failed on {kind}: {type(e).__name__}: {e}")
                 self._record("event", f"{type(sink).__name__} stopped: {type(e).__name__}: {e}", "error")
 
@@ -177,7 +178,7 @@ class Runtime:
             self._record("event", f"{tr.kind}: {tr.text}", "warning" if tr.kind == "fault" else "info")
         self._record("state", self._state_json())
 
-    def halt(self, now_s: float, why: str) -> None:
+    def halt(self, why: str) -> None:
         """Command zero and call the robot's stop, now (a fault, a pause, the end)."""
         try:
             self.backend.send_velocity(0.0, 0.0, 0.0)
@@ -194,7 +195,7 @@ class Runtime:
         with self._lock:
             transitions = self.machine.set_fault(key, reason, now_s)
             if transitions:
-                self.halt(now_s, key)
+                self.halt(key)
                 self._record("fault", {"key": key, "reason": reason})
             self._apply(transitions)
 
@@ -387,7 +388,7 @@ class Runtime:
                 self._record("dpad", p)
                 self._apply(self.machine.press(p.button, p.stamp_s))
             if was_moving and not self.machine.moving:
-                self.halt(now_s, "paused" if self.machine.mode == Mode.PAUSED else "stopped")
+                self.halt("paused" if self.machine.mode == Mode.PAUSED else "stopped")
             command = self._command
             moving = self.machine.moving
         requested = np.zeros(3)
@@ -410,12 +411,13 @@ class Runtime:
                 decision = self.safety.filter_verbose(requested, body)
                 sent = decision.command
                 interventions = sorted(i.value for i in decision.interventions)
-        if not self.machine.moving:
-            sent = np.zeros(3)
-        try:
-            self.backend.send_velocity(*(float(v) for v in sent))
-        except BackendError as e:
-            self.fault("disconnected", str(e), now_s)
+        with self._lock:  # a fault found meanwhile by another loop has halted the robot under this lock
+            if not self.machine.moving:
+                sent = np.zeros(3)
+            try:
+                self.backend.send_velocity(*(float(v) for v in sent))
+            except BackendError as e:
+                self.fault("disconnected", str(e), now_s)
         self.commands.append((now_s, *(float(v) for v in sent)))
         self.interventions.append(interventions)
         self._record("command", now_s, requested, sent, interventions)
@@ -431,7 +433,7 @@ class Runtime:
     def shutdown(self, why: str) -> None:
         """Stop the robot for good (end of run, Ctrl-C)."""
         with self._lock:
-            self.halt(self.clock.now(), why)
+            self.halt(why)
             self._record("event", f"stopped: {why}", "info")
 
     @property
