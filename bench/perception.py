@@ -33,9 +33,6 @@ from milo.rates import RATES
 from milo.robot.sim_sensors import SimSensors
 from milo.world.scenario import load_scenario
 
-MAP_STATE = ("_count", "_sum", "_seen", "_dyn", "_occ", "_origin")
-"""The voxel map's arrays compared between the map and its reference (both keep these names)."""
-
 
 @dataclass(frozen=True, kw_only=True)
 class FloorInput:
@@ -69,11 +66,25 @@ class LidarStep:
     occupancy: Occupancy
     objects: LidarObjects
     state: dict[str, np.ndarray] | None
-    """Copies of the map's arrays after the step (``MAP_STATE``), when asked for."""
+    """The map after the step (``map_state``), when asked for."""
 
 
-def record(scenario: str, duration_s: float, seed: int = 0) -> Recording:
-    """Drive ``scenario`` for ``duration_s`` as ``milo perceive`` does and keep every stage's inputs."""
+def map_state(vm: VoxelMap | ref.VoxelMap) -> dict[str, np.ndarray]:
+    """The occupied voxels in the map's order (which fixes the summation order of the occupancy) with
+    their hits, point sums, last hits and dynamic flags, and the window's origin: copies of the
+    private arrays of either version (the reference keeps dense grids, the map a compact list)."""
+    if isinstance(vm, ref.VoxelMap):
+        occ = vm._occ
+        return {"voxel": occ.copy(), "hits": vm._count[occ], "sum": vm._sum[occ], "seen": vm._seen[occ],
+                "dynamic": vm._dyn[occ], "origin": vm._origin.copy()}
+    n = vm._n
+    return {"voxel": vm._vox[:n].copy(), "hits": vm._count[:n].copy(), "sum": vm._sum[:n].copy(),
+            "seen": vm._seen[:n].copy(), "dynamic": vm._dyn[:n].copy(), "origin": vm._origin.copy()}
+
+
+def record(scenario: str, duration_s: float, seed: int = 0, camera: bool = True) -> Recording:
+    """Drive ``scenario`` for ``duration_s`` as ``milo perceive`` does and keep every stage's inputs (the
+    LiDAR's only, without ``camera``)."""
     world = load_scenario(scenario)
     sensors = SimSensors(world=world, seed=seed)
     follow = follower_for(world, EvalConfig(seed=seed))
@@ -91,7 +102,7 @@ def record(scenario: str, duration_s: float, seed: int = 0) -> Recording:
             out.sweeps.append((scan, pose, twist))
             step = lidar_step(vm, sort_occupancy, scan, pose, twist, objects, cfg)
             occ, objects = step.occupancy, step.objects
-        if abs(t / cam_dt - round(t / cam_dt)) < 1e-6:
+        if camera and abs(t / cam_dt - round(t / cam_dt)) < 1e-6:
             frame = sensors.camera_frame(pose, t)
             out.frames.append(frame)
             mask = seg.segment(frame.image).mask.astype(np.uint8)
@@ -125,7 +136,7 @@ def lidar_step(vm: VoxelMap | ref.VoxelMap, sort: Callable[..., LidarObjects], s
     if times_ms is not None:
         for name, dt in (("update", t1 - t0), ("occupancy_sort", t2 - t1), ("marks", t3 - t2)):
             times_ms.setdefault(name, []).append(1e3 * dt)
-    state = {name: np.copy(getattr(vm, name)) for name in MAP_STATE} if keep_state else None
+    state = map_state(vm) if keep_state else None
     return LidarStep(report=report, occupancy=occ, objects=objects, state=state)
 
 
@@ -186,7 +197,7 @@ def same_lidar(a: list[LidarStep], b: list[LidarStep]) -> bool:
     """Whether two runs of ``run_lidar`` made the same reports, occupancies, objects (and map states)."""
     return len(a) == len(b) and all(
         p.report == q.report and same_occupancy(p.occupancy, q.occupancy) and same_objects(p.objects, q.objects)
-        and (p.state is None or q.state is None or all(np.array_equal(p.state[k], q.state[k]) for k in MAP_STATE))
+        and (p.state is None or q.state is None or all(np.array_equal(p.state[k], q.state[k]) for k in p.state))
         for p, q in zip(a, b, strict=True))
 
 

@@ -3,6 +3,9 @@ following the robot, and bad scans (empty, NaN, out of order)."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -117,3 +120,65 @@ def test_bad_scans():
                             stamp_s=2.0, sensor_origin_m=SENSOR), POSE)
     with pytest.raises(PerceptionInputError, match="pose"):
         vm.update(scan(column(2.05, 0.05, 0.0, 1.0), 2.0), np.array([np.nan, 0.0, 0.0]))
+
+
+def wall_ahead() -> np.ndarray:
+    """A wall across the robot's way 1.5 m ahead, 2 m wide and 1.2 m tall, on the ground."""
+    y, z = np.meshgrid(np.arange(-1.0, 1.0, 0.02) + 0.01, np.arange(0.0, 1.2, 0.05) + 0.025)
+    return np.concatenate([ground(half_m=1.4), np.column_stack([np.full(y.size, 1.55), y.ravel(), z.ravel()])])
+
+
+def test_a_bad_twist_is_refused_and_carves_nothing():
+    vm = VoxelMap()
+    vm.update(scan(wall_ahead(), 0.0), POSE)
+    before = cells(vm)
+    assert len({c for c in before if c[0] == 15}) == 20
+    for bad in ([np.nan, 0.0, 0.0], [0.0, 0.0, np.inf], [0.9, 0.0]):
+        with pytest.raises(PerceptionInputError, match="twist"):
+            vm.update(scan(wall_ahead(), 0.2), POSE, np.array(bad))
+    # finite, but so large that motion correction overflows: the sweep is reported, the map kept
+    s = scan(wall_ahead(), 0.4)
+    far = LidarScan(points_odom_m=s.points_odom_m, point_dt_s=np.full(len(s.points_odom_m), -10.0, np.float32),
+                    stamp_s=0.4, sensor_origin_m=SENSOR)
+    report = vm.update(far, POSE, np.array([1e308, 0.0, 0.0]))
+    assert report.degraded and "non-finite" in report.degraded and report.carved == 0 and report.points_used == 0
+    assert cells(vm) == before and vm.stamp_s == 0.0
+
+
+# the map against its version before the kernels (bench/reference_perception.py) on the synthetic
+# sweeps of shipped scenarios, compared after every sweep: reports, occupancies, sorted objects and
+# every stored voxel (order, hits, point sums, last hit, dynamic flag)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+import perception as bench  # noqa: E402
+import reference_perception as reference  # noqa: E402
+
+
+@pytest.mark.parametrize(("scenario", "window_m"), [("demo_crossing", 16.0), ("zara_sidewalk", 16.0),
+                                                    ("narrow_doorway", 8.0)])
+def test_the_map_is_the_reference_map_bit_for_bit(scenario, window_m):
+    rec = bench.record(scenario, 6.0, camera=False)
+    cfg = VoxelMapConfig(window_xy_m=window_m)
+    new_map, old_map = VoxelMap(cfg), reference.VoxelMap(cfg)
+    new = bench.run_lidar(new_map, bench.sort_occupancy, rec, keep_state=True)
+    old = bench.run_lidar(old_map, reference.sort_occupancy, rec, keep_state=True)
+    assert sum(s.report.carved for s in old) > 0
+    assert len({s.state["origin"].tobytes() for s in old}) > 1  # the window moved with the robot
+    for k, (p, q) in enumerate(zip(new, old, strict=True)):
+        assert p.report == q.report, k
+        assert bench.same_occupancy(p.occupancy, q.occupancy), k
+        assert bench.same_objects(p.objects, q.objects), k
+        for name, value in q.state.items():
+            np.testing.assert_array_equal(p.state[name], value, err_msg=f"sweep {k}: {name}")
+    # a pedestrian's trail, with a cell outside the window, and a pedestrian that leaves
+    occ = old[-1].occupancy
+    trail = np.concatenate([np.argwhere(occ.occupied)[::7], [[0, cfg.shape[1] + 3], [-1, 5]]])
+    assert new_map.mark_dynamic_cells(trail) == old_map.mark_dynamic_cells(trail) > 0
+    centre = occ.centroid_xy_m[occ.occupied][:1]
+    assert new_map.mark_dynamic(centre, 0.6) == old_map.mark_dynamic(centre, 0.6) > 0
+    scan, pose, twist = rec.sweeps[-1]
+    late = LidarScan(points_odom_m=scan.points_odom_m[::3], point_dt_s=scan.point_dt_s[::3], stamp_s=scan.stamp_s + 0.4,
+                     sensor_origin_m=scan.sensor_origin_m)
+    assert new_map.update(late, pose, twist) == old_map.update(late, pose, twist)
+    assert bench.same_occupancy(new_map.occupancy(), old_map.occupancy())
+    for name, value in bench.map_state(old_map).items():
+        np.testing.assert_array_equal(bench.map_state(new_map)[name], value, err_msg=name)
