@@ -40,7 +40,7 @@ def test_json_output_schema(tmp_path: Path, capsys: pytest.CaptureFixture) -> No
     (["--controller", "pid", "--scenarios", "s_bridge"], "unknown controller 'pid'"),
     (["--controller", "policy", "--policy", "nope.pt", "--scenarios", "s_bridge"], "nope.pt: policy file not found"),
     (["--controller", "policy", "--scenarios", "s_bridge"], "needs a policy file"),
-    (["--controller", "costmap", "--scenarios", "no_such_scenario"], "no_such_scenario: cannot read scenario"),
+    (["--controller", "costmap", "--scenarios", "no_such_scenario"], "no_such_scenario: no such scenario file"),
     (["--scenarios", "s_bridge"], "give --controller"),
 ])
 def test_clear_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture) -> None:

@@ -34,4 +34,4 @@ def test_cli_demo_and_bad_scenario(tmp_path, capsys):
     assert main(["demo", "--steps", "2", "--generated", "0", "--out", str(tmp_path)]) == 0
     assert "summed reward terms" in capsys.readouterr().out
     assert main(["demo", "--scenario", str(tmp_path / "nope.yaml"), "--out", str(tmp_path)]) == 2
-    assert "cannot read scenario" in capsys.readouterr().err
+    assert "no such scenario file" in capsys.readouterr().err

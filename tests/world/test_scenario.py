@@ -74,8 +74,8 @@ def test_eth_trajectory_timing_and_rotation():
 @pytest.mark.parametrize(("edit", "key", "expected"), [
     ("paths: []", "paths", "at least one path"),
     ("paths: [{kind: spline, points: [[0, 0], [1, 0]], width_m: 1}]", "paths[0].kind", "one of"),
-    ("paths: [{kind: polyline, points: [[0, 0], [10, 0]], width_m: -1}]", "paths[0].width_m", "positive"),
-    ("paths: [{kind: polyline, points: [[0, 0]], width_m: 1}]", "paths[0].points", "at least 2"),
+    ("paths: [{kind: polyline, points: [[0, 0], [10, 0]], width_m: -1}]", "paths[0].width_m", "in [0.5, 20] m"),
+    ("paths: [{kind: polyline, points: [[0, 0]], width_m: 1}]", "paths[0].points", "2 to 1000"),
     ("paths: [{kind: polyline, points: [[0, 0], [10, 0]], width_m: 2, walls: top}]", "paths[0].walls", "one of"),
     ("start: [1.0, 0.0]", "start", "3 numbers"),
     ("colour: red", "colour", "known keys"),
@@ -101,7 +101,7 @@ def test_malformed_files_name_file_key_and_expectation(tmp_path, edit, key, expe
 
 
 def test_unreadable_and_invalid_yaml(tmp_path):
-    with pytest.raises(ScenarioError, match="cannot read"):
+    with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario(tmp_path / "missing.yaml")
     with pytest.raises(ScenarioError, match="not valid YAML"):
         load_scenario(_write(tmp_path, "paths: [unclosed"))
