@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from milo.perception.objects import ClusterConfig, fit_circle, fit_footprint, fit_pedestrian, sort_occupancy
+from milo.perception.objects import (
+    ClusterConfig,
+    fit_circle,
+    fit_footprint,
+    fit_pedestrian,
+    sort_occupancy,
+    wall_bands,
+)
 from milo.perception.types import LidarScan
 from milo.perception.voxel import VoxelMap
 
@@ -105,3 +114,28 @@ def test_a_person_attached_to_their_trail_is_found_and_the_trail_forgotten():
     assert vm.mark_dynamic_cells(out.trail_cells) > 0
     after = sort_occupancy(vm.occupancy(), np.zeros(3), vm.last_points(), np.array([0.28, 0.0]), CFG)
     assert len(after.pedestrians) == 1 and not after.objects and len(after.wall_bands) == 0
+
+
+# the sorting and the wall bands against their versions before the kernels (bench/reference_perception.py),
+# on the occupancies of shipped scenarios' synthetic sweeps
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+import perception as bench  # noqa: E402
+import reference_perception as reference  # noqa: E402
+
+
+@pytest.mark.parametrize("scenario", ["zara_sidewalk", "narrow_doorway"])
+def test_sorting_is_the_reference_sorting_bit_for_bit(scenario):
+    rec = bench.record(scenario, 5.0, camera=False)
+    vm, previous, people = VoxelMap(), None, 0
+    for k, (scan, pose, twist) in enumerate(rec.sweeps):
+        vm.update(scan, pose, twist)
+        occ = vm.occupancy()
+        tracked = np.array([p.xy_m for p in previous.pedestrians]).reshape(-1, 2) if previous else None
+        args = (occ, pose, vm.last_points(), np.asarray(scan.sensor_origin_m[:2]), CFG, tracked)
+        new, old = sort_occupancy(*args), reference.sort_occupancy(*args)
+        assert bench.same_objects(new, old), k
+        every = np.argwhere(occ.occupied)
+        np.testing.assert_array_equal(wall_bands(occ, every, pose[:2], 0.1),
+                                      reference.wall_bands(occ, every, pose[:2], 0.1))
+        previous, people = new, people + len(new.pedestrians)
+    assert people > 0 or scenario == "narrow_doorway"  # the sweep's points fitted to people

@@ -20,6 +20,7 @@ from typing import Literal
 
 import cv2
 import numpy as np
+from numba import njit
 
 from milo.perception.voxel import Occupancy
 from milo.world.raster import MAP_RES_M, WALL_THICKNESS_M
@@ -181,11 +182,15 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     if len(cells) == 0:
         return np.zeros((0, 5))
     # local lines through the wall cells' centroids, weighted by their hits (a cell holding a few noisy
-    # points in front of the wall barely moves the line), fitted over 5 x 5 cells
-    wall = np.zeros(occ.occupied.shape, dtype=np.float32)
-    wall[cells[:, 0], cells[:, 1]] = occ.hits[cells[:, 0], cells[:, 1]]
-    x = np.where(wall > 0, occ.centroid_xy_m[..., 0], 0.0).astype(np.float64)
-    y = np.where(wall > 0, occ.centroid_xy_m[..., 1], 0.0).astype(np.float64)
+    # points in front of the wall barely moves the line), fitted over 5 x 5 cells; on the cells'
+    # bounding box grown by the filter's reach, where the box sums are the whole grid's (zero around)
+    lo = np.maximum(cells.min(axis=0) - 2, 0)
+    hi = np.minimum(cells.max(axis=0) + 3, occ.occupied.shape)
+    centroid = occ.centroid_xy_m[lo[0]:hi[0], lo[1]:hi[1]]
+    wall = np.zeros(hi - lo, dtype=np.float32)
+    wall[cells[:, 0] - lo[0], cells[:, 1] - lo[1]] = occ.hits[cells[:, 0], cells[:, 1]]
+    x = np.where(wall > 0, centroid[..., 0], 0.0).astype(np.float64)
+    y = np.where(wall > 0, centroid[..., 1], 0.0).astype(np.float64)
     x0, y0 = float(x[wall > 0].mean()), float(y[wall > 0].mean())
     x = np.where(wall > 0, x - x0, 0.0).astype(np.float32)
     y = np.where(wall > 0, y - y0, 0.0).astype(np.float32)
@@ -196,7 +201,7 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     count = box((wall > 0).astype(np.float32))
     n, sx, sy = box(wall), box(wall * x), box(wall * y)
     sxx, sxy, syy = box(wall * x * x), box(wall * x * y), box(wall * y * y)
-    i, j = cells[:, 0], cells[:, 1]
+    i, j = cells[:, 0] - lo[0], cells[:, 1] - lo[1]
     nn = np.maximum(n[i, j], 1e-6)
     mx, my = sx[i, j] / nn, sy[i, j] / nn
     cxx = sxx[i, j] / nn - mx * mx
@@ -205,13 +210,13 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     tangent_yaw = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
     normal = np.stack([-np.sin(tangent_yaw), np.cos(tangent_yaw)], axis=1)
     # each cell's centroid moved onto its local line
-    cen = occ.centroid_xy_m[i, j].astype(np.float64)
+    cen = centroid[i, j].astype(np.float64)
     mean = np.column_stack([mx + x0, my + y0])
     cen = cen - ((cen - mean) * normal).sum(axis=1, keepdims=True) * normal
     away = cen - robot_xy
     lone = count[i, j] < 2.5
     if lone.any():
-        cen[lone] = occ.centroid_xy_m[i[lone], j[lone]]
+        cen[lone] = centroid[i[lone], j[lone]]
         away[lone] = cen[lone] - robot_xy
         d = away[lone] / np.maximum(np.linalg.norm(away[lone], axis=1, keepdims=True), 1e-9)
         normal[lone] = d
@@ -220,6 +225,19 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     centre = cen + 0.5 * thickness_m * normal
     half_len = np.full(len(cells), 0.75 * occ.res_m)
     return np.column_stack([centre, tangent_yaw, half_len, np.full(len(cells), 0.5 * thickness_m)])
+
+
+@njit(cache=True)
+def _point_cells(pts, min_z_m, ox_m, oy_m, res_m, ni, nj, out):
+    """Occupancy cell ``i * nj + j`` of each point above ``min_z_m``; ``ni * nj`` for the others and
+    for points outside the grid."""
+    for k in range(len(pts)):
+        out[k] = ni * nj
+        if pts[k, 2] > min_z_m:
+            i = np.floor((pts[k, 0] - ox_m) / res_m)
+            j = np.floor((pts[k, 1] - oy_m) / res_m)
+            if i >= 0 and i < ni and j >= 0 and j < nj:
+                out[k] = int(i) * nj + int(j)
 
 
 def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.ndarray,
@@ -240,13 +258,8 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
     # fragments, but some of them reach the wall's full height
     near_top = cv2.dilate(np.where(occ.occupied, occ.top_m, 0.0).astype(np.float32), np.ones((5, 5), np.uint8))
     res = occ.res_m
-    ox, oy = occ.origin_xy_m
     pts = np.asarray(sweep_points_m, dtype=np.float64).reshape(-1, 3)
-    pts = pts[pts[:, 2] > cfg.min_point_height_m]
-    pi = np.floor((pts[:, 0] - ox) / res).astype(np.int64)
-    pj = np.floor((pts[:, 1] - oy) / res).astype(np.int64)
-    point_cell = np.where((pi >= 0) & (pi < grid.shape[0]) & (pj >= 0) & (pj < grid.shape[1]),
-                          pi * grid.shape[1] + pj, -1)
+    point_cell: list[np.ndarray] = []  # the sweep's points' cells, binned when a pedestrian is first fitted
     wall_cells: list[np.ndarray] = []
     objects: list[ObjectEstimate] = []
     pedestrians: list[PedestrianEstimate] = []
@@ -267,14 +280,21 @@ def sort_occupancy(occ: Occupancy, robot_pose: np.ndarray, sweep_points_m: np.nd
         reach = float(near_top[ij[:, 0], ij[:, 1]].max())
         if not (fresh and tall and extent <= cfg.pedestrian_max_extent_m and reach < cfg.pedestrian_max_height_m):
             return None
-        own = pts[np.isin(point_cell, ij[:, 0] * grid.shape[1] + ij[:, 1])]
+        if not point_cell:
+            point_cell.append(np.empty(len(pts), dtype=np.int64))
+            _point_cells(pts, cfg.min_point_height_m, *occ.origin_xy_m, res, *grid.shape, point_cell[0])
+        mine = np.zeros(grid.size + 1, dtype=bool)  # the last entry: points on the ground or outside
+        mine[ij[:, 0] * grid.shape[1] + ij[:, 1]] = True
+        own = pts[mine[point_cell[0]]]
         body = own[:, :2] if len(own) else xy
         return PedestrianEstimate(xy_m=fit_pedestrian(body, sensor_xy_m, cfg), radius_m=cfg.pedestrian_radius_m,
                                   source="lidar")
 
-    order = np.argsort(comp.ravel(), kind="stable")
-    flat = comp.ravel()[order]
-    starts = np.searchsorted(flat, np.arange(1, n + 1))
+    cell = np.flatnonzero(grid)
+    label = comp.ravel()[cell]
+    by_label = np.argsort(label, kind="stable")  # each cluster's cells in raster order
+    order = cell[by_label]
+    starts = np.searchsorted(label[by_label], np.arange(1, n + 1))
     for k in range(1, n):
         idx = order[starts[k - 1]:starts[k]]
         if len(idx) == 0:
