@@ -16,6 +16,7 @@ Contract (see also ``milo.spec``):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -117,6 +118,11 @@ class SimConfig:
     touches a wall, an obstacle or a pedestrian; when none fits, the world is redrawn (a handler
     standing inside a wall at step 0 is a collision no policy can avoid; before this check it
     was 12 % of generated episodes)."""
+    spawn_world_draws: int = 50
+    """Generated worlds drawn for one reset before ``SpawnError``. Under the defaults 7.7 % of
+    resets redraw (1,500 resets: at most 4 draws), and even a world set-up that redraws half of
+    its worlds fails one reset in 1e15, so only one where robot and handler never fit (roads
+    narrower than both) ends here, after ~5-10 s of tries on 2 cores instead of never."""
     spawn_clearance_m: float = 0.15
     """The spawn check grows the robot's footprint and the handler's circle by this much, so the
     first step (0.23 m at the default speed) does not start inside a contact either (with 0 m,
@@ -140,8 +146,32 @@ class SimConfig:
         unknown = sorted(set(self.terminate_on) - set(COLLISION_TERMS))
         if unknown:
             raise ValueError(f"terminate_on: unknown collision terms {unknown}; expected names in {COLLISION_TERMS}")
-        if self.spawn_tries < 1:
-            raise ValueError(f"spawn_tries must be at least 1, got {self.spawn_tries}")
+        for name in ("spawn_tries", "spawn_world_draws", "episode_steps", "obs_size_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"SimConfig.{name}: expected a whole number >= 1, got {value!r}")
+        checks = {"dt_s": (1e-3, 10.0), "map_res_m": (0.005, 0.2), "reward_patch_res_m": (0.005, 0.2),
+                  "gap_prob": (0.0, 1.0), "handler_clearance_m": (0.0, 1.0), "spawn_clearance_m": (0.0, 1.0)}
+        for name, (lo, hi) in checks.items():
+            _check_number(f"SimConfig.{name}", getattr(self, name), lo, hi)
+        for name in ("handler_offset_range_rad", "handler_elevation_range_rad"):
+            value = getattr(self, name)
+            pair = isinstance(value, tuple | list) and len(value) == 2
+            if not pair or _check_number(f"SimConfig.{name}", value[0], 0.0, 0.5 * math.pi) > \
+                    _check_number(f"SimConfig.{name}", value[1], 0.0, 0.5 * math.pi):
+                raise ValueError(f"SimConfig.{name}: expected a (low, high) pair within [0, pi/2] rad, got {value!r}")
+
+
+class SpawnError(ValueError):
+    """No generated world under a ``SimConfig`` has a spawn where robot and handler touch nothing."""
+
+
+def _check_number(name: str, value: object, lo: float, hi: float) -> float:
+    """``value`` as a float within [lo, hi], or ``ValueError`` naming the field."""
+    ok = not isinstance(value, bool) and isinstance(value, int | float | np.number) and lo <= float(value) <= hi
+    if not ok:
+        raise ValueError(f"{name}: expected a number within [{lo:g}, {hi:g}], got {value!r}")
+    return float(value)  # type: ignore[arg-type]
 
 
 @njit(cache=True)
@@ -395,8 +425,9 @@ class BatchedGuideDogEnv:
 
     def _generate_clear_world(self, e: int, rng: np.random.Generator) -> World:
         """Load a new generated world into env ``e`` with a handle set-up whose spawn touches
-        nothing (``SimConfig.spawn_tries`` set-ups per world, then the next world)."""
-        while True:
+        nothing (``SimConfig.spawn_tries`` set-ups per world, then the next world, at most
+        ``SimConfig.spawn_world_draws`` worlds, then ``SpawnError``)."""
+        for _ in range(self.cfg.spawn_world_draws):
             world = generate_world(rng, self.cfg.world)
             self.grids[e].fill(0)
             draw_paths(self.grids[e], world.paths, (0.0, 0.0), self.cfg.map_res_m)
@@ -406,6 +437,14 @@ class BatchedGuideDogEnv:
                 self._sample_handler(e, rng, world)
                 if not self._spawn_collides(e):
                     return world
+        changed = {f.name: getattr(self.cfg.world, f.name) for f in dataclasses.fields(WorldGenConfig)
+                   if getattr(self.cfg.world, f.name) != f.default}
+        raise SpawnError(
+            f"no clear spawn in {self.cfg.spawn_world_draws} generated worlds of "
+            f"WorldGenConfig({changed or 'defaults'}) with {self.cfg.spawn_tries} handle set-ups each and "
+            f"spawn_clearance_m={self.cfg.spawn_clearance_m}: "
+            "robot and handler never fit beside the walls, obstacles and pedestrians; expected roads wide enough "
+            "for both (width_range_m) or a smaller spawn_clearance_m")
 
     def _reset_env(self, e: int) -> None:
         rng = self._rngs[e]
@@ -665,8 +704,6 @@ def make_vec_env(
     **overrides: object,
 ) -> BatchedGuideDogEnv:
     """A batched env; keyword ``overrides`` replace ``SimConfig`` fields (e.g. ``obs_size_px=64``)."""
-    import dataclasses
-
     base = config or SimConfig()
     unknown = set(overrides) - {f.name for f in dataclasses.fields(SimConfig)}
     if unknown:

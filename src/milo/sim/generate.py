@@ -52,8 +52,56 @@ class WorldGenConfig:
     """Goal placed this far along the robot's road (used by evaluation of generated episodes)."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.give_way_prob <= 1.0:
-            raise ValueError(f"WorldGenConfig.give_way_prob must be in [0, 1], got {self.give_way_prob}")
+        _check_value("size_m", self.size_m, 8.0, 200.0)
+        _check_range("width_range_m", self.width_range_m, 0.5, 20.0)
+        _check_range("obstacle_size_range_m", self.obstacle_size_range_m, 0.02, 10.0)
+        _check_range("pedestrian_speed_range_mps", self.pedestrian_speed_range_mps, 0.1, 3.0)
+        _check_range("spawn_edge_range_m", self.spawn_edge_range_m, 0.0, 0.5 * self.size_m)
+        _check_value("pedestrian_radius_m", self.pedestrian_radius_m, 0.1, 0.6)
+        for name in ("obstacle_count_range", "pedestrian_count_range"):
+            lo, hi = _pair(name, getattr(self, name))
+            if lo != int(lo) or hi != int(hi) or not 0 <= lo <= hi <= 100:
+                raise ValueError(f"WorldGenConfig.{name}: expected whole numbers 0 <= low <= high <= 100, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("layout_probs", "wall_probs"):
+            probs = np.asarray(getattr(self, name), dtype=np.float64)
+            if probs.shape != (4,) or not np.isfinite(probs).all() or (probs < 0).any() or abs(probs.sum() - 1) > 1e-6:
+                raise ValueError(f"WorldGenConfig.{name}: expected 4 probabilities >= 0 summing to 1, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("give_way_prob", "cylinder_prob", "overtaking_prob", "spawn_lateral_frac"):
+            _check_value(name, getattr(self, name), 0.0, 1.0)
+        _check_value("spawn_yaw_jitter_rad", self.spawn_yaw_jitter_rad, 0.0, math.pi)
+        _check_value("obstacle_clear_start_m", self.obstacle_clear_start_m, 0.0, self.size_m)
+        _check_value("goal_distance_m", self.goal_distance_m, 0.1, 2.0 * self.size_m)
+
+
+def _number(name: str, value: object) -> float:
+    """``value`` as a finite float, or ``ValueError`` naming the ``WorldGenConfig`` field."""
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        number = math.nan
+    if isinstance(value, bool) or not math.isfinite(number):
+        raise ValueError(f"WorldGenConfig.{name}: expected a finite number, got {value!r}")
+    return number
+
+
+def _check_value(name: str, value: object, lo: float, hi: float) -> None:
+    if not lo <= _number(name, value) <= hi:
+        raise ValueError(f"WorldGenConfig.{name}: expected a value within [{lo:g}, {hi:g}], got {value!r}")
+
+
+def _pair(name: str, value: object) -> tuple[float, float]:
+    """``value`` as a (low, high) pair of finite numbers, or ``ValueError`` naming the field."""
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise ValueError(f"WorldGenConfig.{name}: expected a (low, high) pair of numbers, got {value!r}")
+    return _number(name, value[0]), _number(name, value[1])
+
+
+def _check_range(name: str, value: object, lo: float, hi: float) -> None:
+    a, b = _pair(name, value)
+    if not lo <= a <= b <= hi:
+        raise ValueError(f"WorldGenConfig.{name}: expected low <= high within [{lo:g}, {hi:g}], got {value!r}")
 
 
 def _straight(rng: np.random.Generator, c: np.ndarray, theta: float, size: float) -> np.ndarray:
