@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from milo.perception.camera import PinholeCamera
 from milo.perception.errors import PerceptionInputError, TimestampError
@@ -20,6 +21,102 @@ UNSEEN, NOT_WALKABLE, WALKABLE = 0, 1, 2
 
 IGNORE = 255
 """Mask value of image pixels that must not update the floor (occluded by a detected object)."""
+
+
+ANGLE_TOLERANCE_RAD = 1e-4
+"""Bound on ``_bearing``'s error (its polynomial's is 1e-5 rad): within it of a bin edge, a cell's
+occlusion bin is open between two."""
+
+
+@njit(cache=True, inline="always")
+def _bearing(dx, dy):
+    """atan2(dy, dx) to about 1e-5 rad (Abramowitz and Stegun 4.4.49 on the octant)."""
+    ax, ay = abs(dx), abs(dy)
+    z = min(ax, ay) / max(ax, ay)
+    z2 = z * z
+    a = z * (0.9998660 + z2 * (-0.3302995 + z2 * (0.1801410 + z2 * (-0.0851330 + z2 * 0.0208351))))
+    if ay > ax:
+        a = 0.5 * math.pi - a
+    if dx < 0:
+        a = math.pi - a
+    return -a if dy < 0 else a
+
+
+@njit(cache=True, inline="always")
+def _wrap(k, n):
+    """``k % n`` for ``k`` within a few ``n`` of [0, n), without an integer division."""
+    while k < 0:
+        k += n
+    while k >= n:
+        k -= n
+    return k
+
+
+@njit(cache=True, inline="always")
+def _compare(dx, dy, limit_m):
+    """The sign of hypot(dx, dy) - limit_m, exactly: from the squared distance unless that is within
+    1e-12 of the limit's square (hypot is within an ulp of the true length)."""
+    q = dx * dx + dy * dy
+    lim = limit_m * limit_m
+    if q < lim * (1.0 - 1e-12):
+        return -1
+    if q > lim * (1.0 + 1e-12):
+        return 1
+    d = math.hypot(dx, dy)
+    return (d > limit_m) - (d < limit_m)
+
+
+@njit(cache=True)
+def _project(proj, state, x0, y0, res, c, s, px, py, cam_x, cam_y, axis_x, axis_y, axis_z_cam_z, min_depth_m,
+             max_range_m, occluded, eye_x, eye_y, nearest, bin_rad, margin_m, rest):
+    """Write the projected mask into the sub-window ``state`` where the cell's ground is in front of the
+    camera (depth), within range, and not farther from the eye than the nearest occluder on its
+    bearing bin plus ``margin_m``. The bearing comes from ``_bearing``; a cell within
+    ``ANGLE_TOLERANCE_RAD`` of a bin edge whose two bins disagree (or on the bearing's branch cut) is
+    left to the caller, its row and column in ``rest`` (rows first, then as many columns).
+    Returns (cells written, cells left)."""
+    h, w = proj.shape
+    n_bins = len(nearest)
+    tol = ANGLE_TOLERANCE_RAD / bin_rad
+    half = len(rest) // 2
+    written = 0
+    left = 0
+    for i in range(h):
+        wy = y0 + i * res
+        for j in range(w):
+            v = proj[i, j]
+            if v == IGNORE:
+                continue
+            wx = x0 + j * res
+            bx = c * (wx - px) + s * (wy - py)
+            by = -s * (wx - px) + c * (wy - py)
+            if not axis_x * (bx - cam_x) + axis_y * (by - cam_y) - axis_z_cam_z > min_depth_m:
+                continue
+            if _compare(bx - cam_x, by - cam_y, max_range_m) >= 0:
+                continue
+            if occluded:
+                dx, dy = wx - eye_x, wy - eye_y
+                a, hidden = 0.0, False
+                open_bin = dx == 0.0 and dy == 0.0
+                if not open_bin:
+                    a = _bearing(dx, dy)
+                    open_bin = dx < 0 and abs(a) > math.pi - ANGLE_TOLERANCE_RAD
+                if not open_bin:
+                    t = (a + math.pi) / bin_rad
+                    k = math.floor(t)
+                    lo = _wrap(k - 1 if t - k <= tol else k, n_bins)
+                    hi = _wrap(k + 1 if k + 1 - t <= tol else k, n_bins)
+                    hidden = _compare(dx, dy, nearest[lo] + margin_m) > 0
+                    open_bin = hi != lo and (_compare(dx, dy, nearest[hi] + margin_m) > 0) != hidden
+                if open_bin:
+                    rest[left], rest[half + left] = i, j
+                    left += 1
+                    continue
+                if hidden:
+                    continue
+            state[i, j] = WALKABLE if v > 0 else NOT_WALKABLE
+            written += 1
+    return written, left
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,35 +207,36 @@ class FloorGrid:
         size = (j1 - j0, i1 - i0)
         proj = cv2.warpPerspective(mask, m, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=IGNORE)
-        wx = (x0 + np.arange(size[0]) * res)[None, :]
-        wy = (y0 + np.arange(size[1]) * res)[:, None]
-        bx = c * (wx - pose[0]) + s * (wy - pose[1])
-        by = -s * (wx - pose[0]) + c * (wy - pose[1])
         axis = camera.extrinsics.rotation_body_from_camera()[:, 2]
-        depth = axis[0] * (bx - cam[0]) + axis[1] * (by - cam[1]) - axis[2] * cam[2]
-        dist = np.hypot(bx - cam[0], by - cam[1])
-        ok = (proj != IGNORE) & (depth > cfg.min_depth_m) & (dist < cfg.max_range_m)
-        if occluders_xy_m is not None and len(occluders_xy_m):
-            ok &= ~self._hidden(occluders_xy_m, eye, wx, wy)
-        sub = self.state[i0:i1, j0:j1]
-        sub[ok] = np.where(proj[ok] > 0, WALKABLE, NOT_WALKABLE)
-        return int(ok.sum())
-
-    def _hidden(self, occluders_xy_m: np.ndarray, eye_xy: np.ndarray, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
-        """Cells (wx, wy) farther from ``eye_xy`` than the nearest occluder on their bearing."""
-        cfg = self.config
+        occluded = occluders_xy_m is not None and len(occluders_xy_m) > 0
         n_bins = int(math.ceil(2 * math.pi / cfg.occlusion_bin_rad))
+        nearest = self._nearest_occluder(occluders_xy_m, eye, n_bins) if occluded else np.zeros(0)
+        sub = self.state[i0:i1, j0:j1]
+        rest = np.empty(2 * proj.size, dtype=np.int64)
+        updated, n_rest = _project(proj, sub, x0, y0, res, c, s, float(pose[0]), float(pose[1]), float(cam[0]),
+                                   float(cam[1]), float(axis[0]), float(axis[1]), float(axis[2] * cam[2]),
+                                   cfg.min_depth_m, cfg.max_range_m, occluded, float(eye[0]), float(eye[1]), nearest,
+                                   cfg.occlusion_bin_rad, cfg.occlusion_margin_m, rest)
+        if n_rest:
+            # cells whose occlusion bin the kernel's approximate bearing left open: NumPy's arctan2 decides
+            i, j = rest[:n_rest], rest[proj.size:proj.size + n_rest]
+            dx, dy = x0 + j * res - eye[0], y0 + i * res - eye[1]
+            b = (np.floor((np.arctan2(dy, dx) + math.pi) / cfg.occlusion_bin_rad).astype(np.int64)) % n_bins
+            seen = ~(np.hypot(dx, dy) > nearest[b] + cfg.occlusion_margin_m)
+            sub[i[seen], j[seen]] = np.where(proj[i[seen], j[seen]] > 0, WALKABLE, NOT_WALKABLE)
+            updated += int(seen.sum())
+        return updated
+
+    def _nearest_occluder(self, occluders_xy_m: np.ndarray, eye_xy: np.ndarray, n_bins: int) -> np.ndarray:
+        """Distance from ``eye_xy`` to the nearest occluder on each bearing bin (inf: none)."""
+        cfg = self.config
         occ = np.asarray(occluders_xy_m, dtype=np.float64).reshape(-1, 2) - eye_xy
-
-        def bins(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-            return (np.floor((np.arctan2(dy, dx) + math.pi) / cfg.occlusion_bin_rad).astype(np.int64)) % n_bins
-
         nearest = np.full(n_bins, np.inf)
-        b, r = bins(occ[:, 0], occ[:, 1]), np.hypot(occ[:, 0], occ[:, 1])
+        b = (np.floor((np.arctan2(occ[:, 1], occ[:, 0]) + math.pi) / cfg.occlusion_bin_rad).astype(np.int64)) % n_bins
+        r = np.hypot(occ[:, 0], occ[:, 1])
         for shift in (-1, 0, 1):  # occluders are sampled points: let each cover its neighbouring bins too
             np.minimum.at(nearest, (b + shift) % n_bins, r)
-        dx, dy = np.broadcast_arrays(wx - eye_xy[0], wy - eye_xy[1])
-        return np.hypot(dx, dy) > nearest[bins(dx, dy)] + cfg.occlusion_margin_m
+        return nearest
 
     def sample(self, pose: np.ndarray, viewport_m: float = DEFAULT_VIEWPORT_M,
                size_px: int = BEV_SIZE_PX) -> np.ndarray:
