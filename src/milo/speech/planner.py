@@ -46,7 +46,8 @@ class PlannerConfig:
     junction_range_m: float = 2.5
     """Junctions and bends are announced when their centre is at most this far ahead."""
     same_junction_m: float = 3.0
-    """A junction within this of one announced is the same one (re-announced only if its ways change)."""
+    """A layout within this of one announced is the same one (a bend or narrowing that turns out to be a
+    junction is announced again as one)."""
     memory_s: float = 60.0
     """Announced objects and junctions are remembered this long."""
     blocked_steps: int = 3
@@ -86,7 +87,8 @@ class SpeechPlanner:
         self._last_scene_s = -math.inf
         self._poses: deque[tuple[float, np.ndarray]] = deque(maxlen=40)
         self._walked_m = 0.0
-        self._layout_streak: tuple[tuple[Any, ...], int] = ((), 0)
+        self._layout_streak: tuple[str | None, int] = (None, 0)
+        self._layout_coming = False
         self._junction_in_view = False
         self._said_objects: list[_Said] = []
         self._said_people: dict[int, str] = {}
@@ -146,12 +148,14 @@ class SpeechPlanner:
         people = self._people.update(t_s, fused.pedestrians, fused.handler, pose, heading, self._velocity(), walls)
         layout = self._read_layout(fused.labels, pose, heading, walls)
         self._forget(t_s)
-        for p in people:
-            if p.motion == "close" and self._said_people.get(p.track) != "close":
-                self._said_people[p.track] = "close"
-                self._wait(_placed(f"careful: person at {_where(p)}", "pedestrian", Priority.SAFETY, p,
-                                   topic=f"close:{p.track}"), t_s)
         out = self._flush(t_s)
+        for p in people:
+            # a warning states where the person is now: said at once or not at all (the next step re-reads it)
+            new = p.motion == "close" and self._said_people.get(p.track) != "close"
+            if new and self._may_say(Priority.SAFETY, t_s):
+                self._said_people[p.track] = "close"
+                out.append(self._speak(_placed(f"careful: person {_where(p)}", "pedestrian", Priority.SAFETY, p),
+                                       t_s))
         if self._pending or t_s < self._busy_until or t_s - self._last_scene_s < cfg.scene_interval_s - 1e-9:
             return out
         message = self._choose(t_s, layout, obstacles, people)
@@ -171,8 +175,9 @@ class SpeechPlanner:
 
     def _read_layout(self, labels: np.ndarray, pose: np.ndarray, heading: float,
                      walls: np.ndarray | None) -> tuple[Layout, np.ndarray] | None:
-        """The layout along the corridor and where it is (odom), once read the same ``layout_confirm`` times
-        in a row; None when the path simply goes on."""
+        """The layout along the corridor and where it is (odom), once read of the same kind ``layout_confirm``
+        times in a row (the ways it shows may change as more of it comes into view); None when the path simply
+        goes on."""
         cfg = self.config
         if self._walked_m < cfg.layout_after_m:
             return None
@@ -185,10 +190,10 @@ class SpeechPlanner:
             d = np.asarray(walls)[:, :2] - pose[:2]
             walls_travel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
         layout = self._layout.read(labels, float(pose[2]), axis, walls_travel)
-        key = (layout.kind, layout.options)
         seen, n = self._layout_streak
-        self._layout_streak = (key, n + 1 if key == seen else 1)
+        self._layout_streak = (layout.kind, n + 1 if layout.kind == seen else 1)
         self._junction_in_view = layout.is_junction
+        self._layout_coming = layout.kind in ("junction", "bend", "dead_end")
         if layout.kind is None or self._layout_streak[1] < cfg.layout_confirm:
             return None
         ahead = layout.distance_m or 0.0
@@ -204,7 +209,7 @@ class SpeechPlanner:
             lay, at = layout
             text = _layout_text(lay)
             same = [s for s in self._said_layouts if np.hypot(*(s.xy_m - at)) <= cfg.same_junction_m]
-            new = not any(s.what == text for s in same) and len(same) < 2
+            new = not same or (lay.is_junction and not any(s.what.startswith("junction") for s in same))
             if new and (lay.distance_m is None or lay.distance_m <= cfg.junction_range_m):
                 message = Message(text=text, kind="junction", priority=Priority.SCENE, topic="layout")
                 if lay.kind != "narrowing":
@@ -214,13 +219,16 @@ class SpeechPlanner:
         for p in people:
             if p.motion == "coming" and self._said_people.get(p.track) not in ("coming", "close"):
                 self._said_people[p.track] = "coming"
-                return _placed(f"person coming towards us, {_where(p)}", "pedestrian", Priority.SCENE, p)
+                return _placed(f"person coming towards us, {clock_hour(p.bearing_rad)} o'clock", "pedestrian",
+                               Priority.SCENE, p)
         for o in obstacles:
             xy = np.asarray(o.xy_m)
             if not any(np.hypot(*(s.xy_m - xy)) <= cfg.scene.same_object_m and s.what == o.name
                        for s in self._said_objects):
                 self._said_objects.append(_Said(xy_m=xy, what=o.name, t_s=t_s))
                 return _placed(f"{o.name} at {_where(o)}", "obstacle", Priority.SCENE, o)
+        if self._layout_coming and layout is None:
+            return None  # a junction coming into view, not yet confirmed, takes the next slot
         if late is not None:
             self._said_layouts.append(_Said(xy_m=layout[1], what=late.text, t_s=t_s))
             return late
@@ -259,12 +267,17 @@ class SpeechPlanner:
                 words = dict.fromkeys(p.message.text.removeprefix("stopping: ") for p in taken)
                 first = Message(text="stopping: " + ", ".join(words), kind="fault", priority=Priority.SAFETY,
                                 topic=first.topic)
-            cuts = first.priority < self._busy_priority or first.priority == Priority.ACK == self._busy_priority
-            if now_s < self._busy_until and not cuts:
+            if not self._may_say(first.priority, now_s):
                 break
             self._pending = [p for p in self._pending if all(p is not q for q in taken)]
             out.append(self._speak(first, now_s))
         return out
+
+    def _may_say(self, priority: Priority, now_s: float) -> bool:
+        """Whether a message of ``priority`` may start now: silence, or it cuts what is playing (safety cuts
+        anything else; an acknowledgement cuts the scene and an older acknowledgement)."""
+        busy = self._busy_priority
+        return now_s >= self._busy_until or priority < busy or priority == busy == Priority.ACK
 
     def _speak(self, message: Message, now_s: float) -> Utterance:
         cfg = self.config

@@ -56,11 +56,11 @@ class SceneConfig:
     coming_min_track_s: float = 1.0
     """A person is said to come towards us only after being tracked this long (a wall piece hops about)."""
     wall_clearance_m: float = 0.2
-    """A "person" this close to a LiDAR wall's line, with wall cells on both sides of it along the line within
-    ``wall_reach_m``, is a piece of that wall (a coarse LiDAR cuts walls into person-sized pieces; a real
-    person's centre is a radius away from the wall's surface)."""
-    wall_reach_m: float = 3.0
-    coming_speed_mps: float = 0.4
+    """A "person" this close to the line of LiDAR wall cells within ``wall_reach_m`` is a piece of that wall
+    (a coarse LiDAR cuts distant walls into person-sized pieces; a real person's centre is a radius away from
+    a wall's surface, and off its line but for the moment of stepping through a gap)."""
+    wall_reach_m: float = 5.0
+    coming_speed_mps: float = 0.6
     """A person coming towards us walks at least this fast towards the robot."""
     passing_margin_mps: float = 0.3
     """A person overtaking walks this much faster than the pair, along the direction of travel."""
@@ -192,12 +192,9 @@ class PedestrianTracker:
         if not near.any():
             return False
         d, yaw = d[near], walls[near, 2]
-        along = d[:, 0] * np.cos(yaw) + d[:, 1] * np.sin(yaw)
         across = np.abs(-d[:, 0] * np.sin(yaw) + d[:, 1] * np.cos(yaw))
         on = across <= c.wall_clearance_m
-        r = c.wall_clearance_m
-        touching = bool((on & (np.abs(along) <= r)).any())
-        return touching or bool((on & (along > r)).any() and (on & (along < -r)).any())
+        return bool(on.any())
 
     def update(self, t_s: float, pedestrians: tuple[PedestrianEstimate, ...], handler: HandlerEstimate | None,
                pose: np.ndarray, heading_rad: float, velocity_mps: np.ndarray,
