@@ -7,15 +7,67 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from milo.world.model import World
+
+
+MAX_DURATION_S = 600.0
+"""Longest simulated drive (the scenario time limits are 40-60 s; 10 s take ~30 s on 2 cores)."""
+
+
+def _fmt(value: float | None, unit: str = "") -> str:
+    """IoUs to 3 decimals, distances to 3 significant digits (handler errors are fractions of a mm)."""
+    if value is None:
+        return "-"
+    return f"{value:.3g}{unit}" if unit else f"{value:.3f}"
+
+
+def summary_line(name: str, summary: dict, out: Path) -> str:
+    """The one-line, rounded summary printed after a run that wrote ``out``."""
+    s = summary
+    return (f"{name}: wall/obstacle IoU {_fmt(s['iou_walls_obstacles_mean'])}, walkable IoU "
+            f"{_fmt(s['iou_walkable_mean'])}, pedestrian error {_fmt(s['pedestrian_error_m_mean'], ' m')} "
+            f"(max {_fmt(s['pedestrian_error_m_max'], ' m')}), handler error max "
+            f"{_fmt(s['handler_error_m_max'], ' m')} -> {out}")
+
+
+def _check_times(args: argparse.Namespace) -> str | None:
+    """Why the time flags cannot describe a run, or None."""
+    if not 0.0 < args.duration_s <= MAX_DURATION_S:  # also refuses nan
+        return f"--duration-s: expected a time in (0, {MAX_DURATION_S:g}] s, got {args.duration_s}"
+    if not 0.0 <= args.warmup_s < args.duration_s:
+        return f"--warmup-s: expected a time in [0, --duration-s = {args.duration_s:g}) s, got {args.warmup_s}"
+    if args.picture_at_s is not None and not 0.0 <= args.picture_at_s <= args.duration_s:
+        return f"--picture-at-s: expected a time in [0, --duration-s = {args.duration_s:g}] s, got {args.picture_at_s}"
+    return None
 
 
 def _run(args: argparse.Namespace) -> int:
+    from milo.perception.errors import BackendUnavailableError, MissingWeightsError
+    from milo.world.scenario import ScenarioError, load_scenario
+
+    problem = _check_times(args)
+    if problem:
+        print(f"milo perceive: {problem}", file=sys.stderr)
+        return 2
+    try:
+        world = load_scenario(args.scenario)
+        return _perceive(args, world)
+    except (ScenarioError, MissingWeightsError, BackendUnavailableError) as e:
+        print(f"milo perceive: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"milo perceive: cannot write {e.filename}: {e.strerror or e}", file=sys.stderr)
+        return 2
+
+
+def _perceive(args: argparse.Namespace, world: World) -> int:
     from milo.perception.evaluate import EvalConfig, run_scenario
     from milo.perception.models import build_pipeline
     from milo.perception.pictures import write_stage_pictures
-    from milo.world.scenario import load_scenario
 
-    world = load_scenario(args.scenario)
     pipe = build_pipeline(segmenter=args.segmenter, detector=args.detector, depth=args.depth,
                           allow_download=args.allow_download)
     cfg = EvalConfig(duration_s=args.duration_s, warmup_s=args.warmup_s, seed=args.seed)
@@ -38,11 +90,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(text + "\n")
-        s = result["summary"]
-        print(f"{world.name}: wall/obstacle IoU {s['iou_walls_obstacles_mean']}, walkable IoU "
-              f"{s['iou_walkable_mean']}, pedestrian error {s['pedestrian_error_m_mean']} m "
-              f"(max {s['pedestrian_error_m_max']}), handler error max {s['handler_error_m_max']} m -> {args.json}",
-              file=sys.stderr)
+        print(summary_line(world.name, result["summary"], Path(args.json)), file=sys.stderr)
     return 0
 
 
