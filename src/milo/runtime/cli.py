@@ -153,6 +153,11 @@ def _guide(args: argparse.Namespace) -> int:
     controller = _controller(args.controller, args.policy)
     worlds = _worlds(args)
     template = _pipeline(args, synthetic=args.robot == "sim")
+    voice = None
+    if args.speech != "none":
+        from milo.speech.speaker import Speaker, load_voice
+
+        voice = load_voice(args.speech)
     out = Path(args.out)
     episodes_per = args.generated or args.episodes
     single = len(worlds) * episodes_per == 1
@@ -190,6 +195,13 @@ def _guide(args: argparse.Namespace) -> int:
                                               "detector": template.detector.name if template.detector else "lidar"},
                                  "speed_mps": speed, "injections": list(args.inject)})
                 sinks.append(recorder)
+            speaker = None
+            if voice is not None:
+                wav_dir = None if args.speech_wav is None else \
+                    Path(args.speech_wav) / ("" if single else f"{name}_ep{e}")
+                speaker = Speaker(voice[0], clock=backend.clock.now, recorder=recorder, audio=voice[1],
+                                  wav_dir=wav_dir).start()
+                sinks.append(speaker)
             status = _Status(f"{name} #{e}", backend.world.time_limit_s if world is not None else
                              backend.env.max_steps * backend.config.physics_dt_s, not args.quiet)
             try:
@@ -197,13 +209,14 @@ def _guide(args: argparse.Namespace) -> int:
                 result = run_session(backend, controller, pipeline, cfg, sinks=tuple(sinks), on_step=status)
             finally:
                 status.close()
-                for sink in (recorder, view):
+                for sink in (speaker, recorder, view):
                     if sink is not None:
                         sink.close()
             record = {"scenario": name, "episode": e, "seed": args.seed, "status": "ok" if result.error is None
                       else "error", **score_sim_run(backend, result.runtime.interventions),
                       "poses": poses(backend), **result.to_json(),
-                      "recording": str(rec_path) if recorder is not None else None, "speech": []}
+                      "recording": str(rec_path) if recorder is not None else None,
+                      "speech": speaker.speech_json() if speaker is not None else []}
             if result.error is not None:
                 failed = True
             episodes.append(record)
@@ -360,6 +373,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--view", action="store_true",
                    help="live view on a Foxglove WebSocket server (the [view] extra); connect Foxglove to it")
     p.add_argument("--view-port", type=int, default=8765, help="port of the live view's server (on 127.0.0.1)")
+    p.add_argument("--speech", default="text", choices=["none", "text", "espeak", "piper"],
+                   help="what the dog says: text (default: printed and recorded), espeak (the system's espeak-ng), "
+                        "piper (the [speech] extra: piper-tts, GPL-3.0, with a CC0 voice) or none")
+    p.add_argument("--speech-wav", default=None, metavar="DIR", help="also write one WAV file per message here")
     p.add_argument("--out", default="out/guide", help="output folder")
     _common(p)
     p.set_defaults(func=lambda a: _run(_guide, a))

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -48,9 +49,13 @@ class SpeakerConfig:
 class Speaker:
     """Runtime sink: decides in its own thread what to say, and says it; see the module docstring."""
 
-    def __init__(self, engine: SpeechEngine | None = None, *, recorder: Any = None, audio: AudioOut | None = None,
-                 wav_dir: Path | None = None, config: SpeakerConfig | None = None, out: TextIO | None = None) -> None:
+    def __init__(self, engine: SpeechEngine | None = None, *, clock: Callable[[], float] | None = None,
+                 recorder: Any = None, audio: AudioOut | None = None, wav_dir: Path | None = None,
+                 config: SpeakerConfig | None = None, out: TextIO | None = None) -> None:
         self.config = config or SpeakerConfig()
+        self.clock = clock
+        """The runtime's clock: a transition is handled when it reaches the speaker, not when its press was
+        stamped (the control loop reads presses at 10 Hz); None: at its own stamp."""
         self.engine = engine or TextEngine()
         self.recorder = recorder
         self.audio = audio or AudioOut(None, "no playback")
@@ -82,7 +87,8 @@ class Speaker:
 
     def transition(self, tr: Any) -> None:
         """Each ``milo.runtime.dpad.Transition``."""
-        self._put("transition", (tr.t_s, tr.kind, tr.text))
+        now = tr.t_s if self.clock is None else max(tr.t_s, self.clock())
+        self._put("transition", (now, tr.kind, tr.text))
 
     def state(self, t_s: float, data: dict[str, Any]) -> None:
         self._put("state", (t_s, {"mode": data.get("mode")}))
@@ -229,3 +235,21 @@ class Speaker:
             write_wav(self.wav_dir / f"{len(self.outcomes):04d}_{u.t_s:08.2f}s_{u.kind}.wav", kept,
                       self.engine.sample_rate_hz)
         return outcome, latency
+
+
+def load_voice(name: str, out: TextIO | None = None) -> tuple[SpeechEngine, AudioOut]:
+    """The engine ``name`` and the sound device for a run. An engine that cannot be loaded (program, package
+    or voice missing) is replaced by text with one line on ``out`` naming what to install; no sound device is
+    one line too (speech goes on printed, recorded and, when asked, written to WAVs)."""
+    from milo.speech.engines import EngineUnavailableError, load_engine
+
+    out = out or sys.stderr
+    try:
+        engine = load_engine(name)
+    except EngineUnavailableError as e:
+        print(f"speech: {e}; speaking text instead", file=out)
+        engine = TextEngine()
+    audio = AudioOut.detect() if engine.sample_rate_hz else AudioOut(None, "text only")
+    if engine.sample_rate_hz and not audio.available:
+        print(f"speech: {audio.why}: {engine.name} is not played (--speech-wav DIR writes it)", file=out)
+    return engine, audio
