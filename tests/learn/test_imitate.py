@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch
 
-from milo.learn.cli import _run
 from milo.learn.config import ImitationConfig
 from milo.learn.imitate import _Dataset, cosine_lr, discounted_returns, imitate, mirror_frames
 from milo.learn.train import CheckpointError, export_checkpoint, read_checkpoint, train
@@ -287,9 +286,10 @@ def test_refusals(imitation_run: Path) -> None:
 def test_cli_imitate_refuses_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from milo.cli import build_parser
 
-    args = build_parser().parse_args(["train", "--imitate", "--resume", "--run-dir", str(tmp_path / "x")])
-    assert _run(args) == 2
-    assert "cannot --resume" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(["train", "--imitate", "--resume", "--run-dir", str(tmp_path / "x")])
+    assert exit_.value.code == 2
+    assert "argument --resume: not allowed with argument --imitate" in capsys.readouterr().err
 
 
 def test_discounted_returns_cut_at_episode_ends() -> None:

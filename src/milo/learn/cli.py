@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import typing
@@ -29,6 +30,40 @@ if typing.TYPE_CHECKING:
 
 MPC_PREFIX = "imitation_mpc_"
 """Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s numbers and candidate lists)."""
+
+MODES: tuple[str, ...] = ("export_only", "quality_curve", "eval_only", "validate", "pretrain_encoder", "imitate",
+                          "resume")
+"""What ``milo train`` does instead of a new PPO run; at most one per command (argparse refuses two)."""
+NO_TRAINING_MODES: tuple[str, ...] = ("export_only", "quality_curve", "eval_only", "validate")
+"""Modes that train nothing, so a training-configuration flag beside them would be ignored."""
+
+
+def _finite(text: str) -> float:
+    """An argparse type: a finite number (no flag of ``milo train`` means anything as nan or inf)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
+    return value
+
+
+def _whole(low: int):
+    """An argparse type: a whole number >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {value}")
+        return value
+    return parse
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
 
 
 def _add_fields(group: argparse._ArgumentGroup, cls: type, flag_prefix: str, dest_prefix: str,
@@ -42,10 +77,11 @@ def _add_fields(group: argparse._ArgumentGroup, cls: type, flag_prefix: str, des
             group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                                help=f"{help_prefix}default {f.default}")
         elif typing.get_origin(hint) is tuple:
-            group.add_argument(flag, dest=dest, type=typing.get_args(hint)[0], nargs="*", default=argparse.SUPPRESS,
-                               help=f"{help_prefix}default {' '.join(map(str, f.default))}")
+            item = typing.get_args(hint)[0]
+            group.add_argument(flag, dest=dest, type=_finite if item is float else item, nargs="*",
+                               default=argparse.SUPPRESS, help=f"{help_prefix}default {' '.join(map(str, f.default))}")
         elif hint in (int, float, str):
-            group.add_argument(flag, dest=dest, type=hint, default=argparse.SUPPRESS,
+            group.add_argument(flag, dest=dest, type=_finite if hint is float else hint, default=argparse.SUPPRESS,
                                help=f"{help_prefix}default {f.default}")
 
 
@@ -89,7 +125,29 @@ def _overrides(args: argparse.Namespace) -> dict[str, object]:
     return _field_values(args, TrainConfig, "")
 
 
+def _ignored_flags(args: argparse.Namespace) -> str | None:
+    """Why a flag given beside the chosen mode would have no effect, or None."""
+    from milo.learn.config import ImitationConfig, TrainConfig
+
+    mode = next((m for m in MODES if getattr(args, m)), None)
+    given = {k for k in vars(args) if k not in MODES}
+    mpc = sorted(k for k in given if k.startswith(MPC_PREFIX))
+    imitation = sorted(k for k in given if k in {"imitation_" + f.name for f in dataclasses.fields(ImitationConfig)})
+    if imitation and mode != "imitate":
+        return f"{_flag(imitation[0])} is for --imitate"
+    if mpc and mode != "imitate" and str(args.eval_only) != "mpc":
+        return f"{_flag(mpc[0])} is for --imitate or --eval-only mpc"
+    config = sorted(given & {f.name for f in dataclasses.fields(TrainConfig)})
+    if config and mode in NO_TRAINING_MODES:
+        return f"{_flag(config[0])} has no effect with {_flag(mode)} (it trains nothing)"
+    return None
+
+
 def _run(args: argparse.Namespace) -> int:
+    ignored = _ignored_flags(args)
+    if ignored:
+        print(f"milo train: {ignored}", file=sys.stderr)
+        return 2
     # before torch loads OpenMP: idle threads sleep instead of spinning; on a shared 2-core
     # machine spinning made an update step 4.8x slower (bench/train.py notes)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -121,8 +179,6 @@ def _run(args: argparse.Namespace) -> int:
         if args.imitate:
             from milo.learn.imitate import imitate
 
-            if args.resume:
-                raise ValueError("--imitate starts a new run folder; it cannot --resume")
             result = imitate(TrainConfig(**overrides), _imitation_config(args), run_dir,  # type: ignore[arg-type]
                              progress=not args.no_progress)
         else:
@@ -150,6 +206,9 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     except (CheckpointError, ValueError) as e:
         print(f"milo train: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"milo train: {e.filename}: {e.strerror or e}", file=sys.stderr)
         return 2
 
 
@@ -202,29 +261,30 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run-dir", default="runs/milo_cnn",
                    help="run folder: checkpoints, logs, figure (default %(default)s)")
-    p.add_argument("--resume", action="store_true", help="continue the latest checkpoint in --run-dir")
+    modes = p.add_mutually_exclusive_group()
+    modes.add_argument("--resume", action="store_true", help="continue the latest checkpoint in --run-dir")
     p.add_argument("--out", type=Path, default=None,
                    help="export stem: writes OUT.pt (TorchScript) and OUT.onnx (default RUN_DIR/policy)")
-    p.add_argument("--export-only", type=Path, default=None, metavar="CHECKPOINT",
-                   help="only export CHECKPOINT to --out (no training)")
-    p.add_argument("--eval-episodes", type=int, default=0,
+    modes.add_argument("--export-only", type=Path, default=None, metavar="CHECKPOINT",
+                       help="only export CHECKPOINT to --out (no training)")
+    p.add_argument("--eval-episodes", type=_whole(0), default=0,
                    help="after training, evaluate on this many held-out generated episodes")
-    p.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
+    modes.add_argument("--eval-only", type=Path, default=None, metavar="POLICY",
                    help="no training: evaluate POLICY (.pt) on --eval-episodes (default 500) held-out episodes, "
                         "with pedestrians giving way and walking blind; 'expert': the privileged planner, "
                         "'mpc': the BEV planner (milo.nav.mpc) as the --imitation-mpc-* flags set it")
-    p.add_argument("--validate", type=Path, nargs="+", default=None, metavar="CHECKPOINT",
+    modes.add_argument("--validate", type=Path, nargs="+", default=None, metavar="CHECKPOINT",
                    help="no training: evaluate CHECKPOINTs on --eval-episodes (default 500) episodes of each of the "
                         "4 validation seeds at the training resolution and name the best (choose a run's checkpoint "
                         "on these, report the held-out figure of --eval-only)")
-    p.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
-                   help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
-    p.add_argument("--curve-episodes", type=int, default=100, help="episodes per checkpoint for --quality-curve")
-    p.add_argument("--curve-every", type=int, default=4, help="evaluate every this many checkpoints")
-    p.add_argument("--imitate", action="store_true",
-                   help="train by DAgger from a planner (--imitation-teacher) instead of PPO (milo.learn.imitate)")
-    p.add_argument("--pretrain-encoder", type=Path, default=None, metavar="OUT",
-                   help="no training: pretrain the CNN to foretell contacts ahead and write OUT for --init-encoder")
+    modes.add_argument("--quality-curve", type=Path, default=None, metavar="PNG",
+                       help="no training: evaluate the checkpoints of --run-dir on held-out episodes and draw PNG")
+    p.add_argument("--curve-episodes", type=_whole(1), default=100, help="episodes per checkpoint for --quality-curve")
+    p.add_argument("--curve-every", type=_whole(1), default=4, help="evaluate every this many checkpoints")
+    modes.add_argument("--imitate", action="store_true",
+                       help="train by DAgger from a planner (--imitation-teacher) instead of PPO (milo.learn.imitate)")
+    modes.add_argument("--pretrain-encoder", type=Path, default=None, metavar="OUT",
+                       help="no training: pretrain the CNN to foretell contacts ahead and write OUT for --init-encoder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_flags(p)
     _add_imitation_flags(p)
