@@ -80,10 +80,10 @@ class FakeFirmware:
             if self.running:
                 self.port.write(self.frame())
 
-    def press(self, button: str, hold_s: float = 0.08) -> None:
+    def press(self, button: str, hold_s: float = 0.15) -> None:
+        """Hold ``button`` down for ``hold_s`` (returns at once)."""
         self.buttons = buttons_mask(button)
-        time.sleep(hold_s)
-        self.buttons = 0
+        threading.Timer(hold_s, setattr, (self, "buttons", 0)).start()
 
     def stop(self) -> None:
         self._stop.set()

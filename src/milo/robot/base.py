@@ -243,6 +243,7 @@ class Steppable(Protocol):
 BACKENDS: dict[str, str] = {
     "sim": "milo.robot.sim:SimBackend",
     "replay": "milo.robot.replay:ReplayBackend",
+    "go2": "milo.robot.go2:Go2Backend",
 }
 """Backend name -> ``module:class``, imported only when that backend is used (the real robot's
 library is an optional extra)."""
