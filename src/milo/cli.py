@@ -14,6 +14,8 @@ SUBCOMMANDS: dict[str, str] = {
     "eval": "milo.eval.cli",
     "perceive": "milo.perception.cli",
     "guide": "milo.runtime.cli",
+    "calibrate": "milo.calibrate",
+    "doctor": "milo.doctor",
 }
 """Subcommand name -> module defining ``register(subparsers)``; the module's parser sets
 ``func`` (called with the parsed arguments, returning an exit code)."""
