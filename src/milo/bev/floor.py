@@ -44,12 +44,12 @@ def _bearing(dx, dy):
 
 @njit(cache=True, inline="always")
 def _wrap(k, n):
-    """``k % n`` for ``k`` within a few ``n`` of [0, n), without an integer division."""
-    while k < 0:
-        k += n
-    while k >= n:
-        k -= n
-    return k
+    """``k % n``, without an integer division for ``k`` within ``n`` of [0, n)."""
+    if k < 0 and k >= -n:
+        return k + n
+    if k >= n and k < 2 * n:
+        return k - n
+    return k if 0 <= k < n else k % n
 
 
 @njit(cache=True, inline="always")
@@ -66,7 +66,7 @@ def _compare(dx, dy, limit_m):
     return (d > limit_m) - (d < limit_m)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _project(proj, state, x0, y0, res, c, s, px, py, cam_x, cam_y, axis_x, axis_y, axis_z_cam_z, min_depth_m,
              max_range_m, occluded, eye_x, eye_y, nearest, bin_rad, margin_m, rest):
     """Write the projected mask into the sub-window ``state`` where the cell's ground is in front of the

@@ -227,7 +227,7 @@ def wall_bands(occ: Occupancy, cells: np.ndarray, robot_xy: np.ndarray, thicknes
     return np.column_stack([centre, tangent_yaw, half_len, np.full(len(cells), 0.5 * thickness_m)])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _point_cells(pts, min_z_m, ox_m, oy_m, res_m, ni, nj, out):
     """Occupancy cell ``i * nj + j`` of each point above ``min_z_m``; ``ni * nj`` for the others and
     for points outside the grid."""

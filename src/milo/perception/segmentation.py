@@ -113,7 +113,7 @@ class ColourSeedSegmenter:
         return SegmentationResult(mask=mask, method=self.name, degraded=True)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _in_boxes(lab, boxes, out):
     """``out`` (H * W) = 1 where the pixel of ``lab`` (H * W * 3) lies in any of the colour boxes (K, 2
     low/high, 3; low <= high), else 0: ``cv2.inRange`` per box, or-ed. One pass per box, each
@@ -150,7 +150,7 @@ def _link_rows(start, end, row_begin, parent):
                 j += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grow_and_fill(near, seeds, max_hole_px, out):
     """The walkable mask into ``out``: the 4-connected regions of ``near`` holding a seed pixel (R, 2 row,
     column), with their enclosed holes (4-connected non-mask regions touching no image border)

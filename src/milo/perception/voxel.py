@@ -106,7 +106,7 @@ class Occupancy:
     """Time of the latest update."""
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _deskew(points, dt_s, end_pose, twist, out):
     """``motion_correct``'s arithmetic (``integrate_twist``, then the rotation about the corrected pose)
     point by point, into ``out`` (N, 3) float64. A pose is computed once for a run of points sharing
@@ -147,7 +147,7 @@ def motion_correct(points_odom_m: np.ndarray, point_dt_s: np.ndarray, end_pose: 
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bin_points(pts, lo, voxel_m, shape, tile_of_i, tile_of_j, index, slot, sweep_pos, sweep_vox, sweep_col,
                 sweep_tile, hits, partial, rel, rng, ratio, sensor):
     """Bin motion-corrected points into the window's voxels; a point whose voxel lies outside is dropped.
@@ -194,7 +194,7 @@ def _bin_points(pts, lo, voxel_m, shape, tile_of_i, tile_of_j, index, slot, swee
     return kept, n_hit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _carve_candidates(n, count, vsum, slot, sensor, max_range_m, rel, rng, ratio, index):
     """The stored voxels that carving may clear: centroid within ``max_range_m`` of the sensor and not
     hit by this sweep; their positions, centroids relative to the sensor, ranges and clipped
@@ -223,7 +223,7 @@ def _direction_bin(azimuth_rad, elevation_rad, az_scale, n_az, el_bin_rad, n_el)
     return min(max(el, 0), n_el - 1) * n_az + az
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _carve_through(cand_index, cand_rng, cand_az, cand_el, pt_rng, pt_az, pt_el, az_scale, n_az, el_bin_rad, n_el,
                    view_lo_rad, view_hi_rad, margin_m, free_m, vox, index, closest, keep):
     """Clear the candidates this sweep sees through: the nearest return in their range-image bin lies
@@ -247,7 +247,7 @@ def _carve_through(cand_index, cand_rng, cand_az, cand_el, pt_rng, pt_az, pt_el,
     return carved
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _add_and_age(n, keep, n_hit, sweep_pos, sweep_col, sweep_tile, hits, partial, fresh, stamp_s, max_age_before_s,
                  dynamic_before_s, vox, col, tile, count, vsum, seen, dyn, slot, index):
     """Fold the sweep into the stored voxels, in the order the map keeps them: the stored ones that
@@ -291,7 +291,7 @@ def _add_and_age(n, keep, n_hit, sweep_pos, sweep_col, sweep_tile, hits, partial
     return w, aged
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mark_near(n, count, vsum, centres, radius_sq_m2, dyn):
     """Mark the stored voxels whose centroid lies within a radius (squared) of any centre dynamic;
     returns how many there are."""
@@ -308,7 +308,7 @@ def _mark_near(n, count, vsum, centres, radius_sq_m2, dyn):
     return marked
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mark_columns(n, col, column_marked, dyn):
     """Mark the stored voxels of the marked columns dynamic; returns how many there are."""
     marked = 0
@@ -319,7 +319,7 @@ def _mark_columns(n, col, column_marked, dyn):
     return marked
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _occupancy(n, col, tile, count, vsum, seen, dyn, stamp_s, ground_search_m, min_height_m, max_height_m, ground, cnt,
                cx, cy, top, last):
     """Column sums of the obstacle voxels (``VoxelMap.occupancy``): the local ground of each tile is its
