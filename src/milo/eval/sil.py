@@ -83,32 +83,43 @@ def _outcomes(episodes: list[dict[str, Any]]) -> str:
                    else "x" for e in sorted(episodes, key=lambda e: e["episode"]))
 
 
-def sil_table(eval_report: dict[str, Any], guide_report: dict[str, Any]) -> str:
+def _rate(episodes: list[dict[str, Any]]) -> float:
+    return sum(bool(e.get("success")) for e in episodes) / len(episodes) if episodes else float("nan")
+
+
+def sil_table(eval_report: dict[str, Any], guide_reports: dict[str, dict[str, Any]]) -> str:
     """Markdown table, scenario by scenario: ``milo eval`` (the policy on the simulator's own BEV) beside
-    ``milo guide`` (the same policy with perception in the loop on the sim backend), same seeds."""
-    by_scenario: dict[str, list[dict[str, Any]]] = {}
-    for e in guide_report["episodes"]:
-        by_scenario.setdefault(e["scenario"], []).append(e)
-    rows = ["| scenario | eval: success | guide: success | difference | eval episodes | guide episodes |",
-            "| --- | --- | --- | --- | --- | --- |"]
-    totals = {"eval": [], "guide": []}
+    each ``milo guide`` report (``label -> report``: e.g. the same policy with perception in the loop, or
+    with ``--perception oracle``), same seeds, with the per-episode outcomes."""
+    guides = {label: {} for label in guide_reports}
+    for label, report in guide_reports.items():
+        for e in report["episodes"]:
+            guides[label].setdefault(e["scenario"], []).append(e)
+    head = ["scenario", "eval"] + [f"guide, {label}" for label in guides] + ["eval episodes"] + \
+        [f"{label} episodes" for label in guides]
+    rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    totals: dict[str, list[dict[str, Any]]] = {"eval": [], **{label: [] for label in guides}}
     for name, res in eval_report["scenarios"].items():
-        guide = by_scenario.get(name, [])
         ev = res["episodes"]
-        se = sum(bool(e.get("success")) for e in ev) / len(ev) if ev else float("nan")
-        sg = sum(bool(e.get("success")) for e in guide) / len(guide) if guide else float("nan")
         totals["eval"] += ev
-        totals["guide"] += guide
-        rows.append(f"| {name} | {se:.2f} | {sg:.2f} | {sg - se:+.2f} | `{_outcomes(ev)}` | `{_outcomes(guide)}` |")
-    se = sum(bool(e.get("success")) for e in totals["eval"]) / max(len(totals["eval"]), 1)
-    sg = sum(bool(e.get("success")) for e in totals["guide"]) / max(len(totals["guide"]), 1)
-    rows.append(f"| **all** | **{se:.2f}** | **{sg:.2f}** | **{sg - se:+.2f}** | {len(totals['eval'])} | "
-                f"{len(totals['guide'])} |")
+        cells = [name, f"{_rate(ev):.2f}"]
+        outcomes = [f"`{_outcomes(ev)}`"]
+        for label, by in guides.items():
+            g = by.get(name, [])
+            totals[label] += g
+            cells.append(f"{_rate(g):.2f} ({_rate(g) - _rate(ev):+.2f})")
+            outcomes.append(f"`{_outcomes(g)}`")
+        rows.append("| " + " | ".join(cells + outcomes) + " |")
+    se = _rate(totals["eval"])
+    cells = ["**all**", f"**{se:.2f}**"] + [f"**{_rate(totals[label]):.2f} ({_rate(totals[label]) - se:+.2f})**"
+                                           for label in guides]
+    rows.append("| " + " | ".join(cells + [str(len(totals["eval"]))] + [str(len(totals[label])) for label in guides])
+                + " |")
     return "\n".join(rows) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m milo.eval.sil EVAL.json GUIDE.json [--out FILE.md]``: the side-by-side table."""
+    """``python -m milo.eval.sil EVAL.json LABEL=GUIDE.json ... [--out FILE.md]``: the side-by-side table."""
     import argparse
     import json
     import sys
@@ -116,12 +127,16 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m milo.eval.sil", description=sil_table.__doc__)
     ap.add_argument("eval_json", help="milo eval --json output")
-    ap.add_argument("guide_json", help="milo guide --json output (same scenarios, episodes and seed)")
+    ap.add_argument("guide_json", nargs="+", help="LABEL=FILE: milo guide --json outputs (same scenarios, episodes "
+                                                  "and seed), e.g. perception=out/guide.json")
     ap.add_argument("--out", default=None, help="write the table here (default: stdout)")
     args = ap.parse_args(argv)
     try:
-        reports = [json.loads(Path(f).read_text()) for f in (args.eval_json, args.guide_json)]
-        table = sil_table(*reports)
+        guides = {}
+        for item in args.guide_json:
+            label, _, path = item.rpartition("=")
+            guides[label or Path(path).stem] = json.loads(Path(path).read_text())
+        table = sil_table(json.loads(Path(args.eval_json).read_text()), guides)
     except (OSError, ValueError, KeyError) as e:
         print(f"milo.eval.sil: cannot read the reports ({type(e).__name__}: {e})", file=sys.stderr)
         return 2
