@@ -64,7 +64,7 @@ def test_speakable_trims_long_text_and_drops_odd_characters():
 def test_every_transition_the_handler_should_hear_has_its_words(kind, text, said, spoken_kind):
     m = acknowledge(kind, text)
     assert m is not None and m.text == said and m.kind == spoken_kind
-    assert m.priority == (Priority.SAFETY if spoken_kind == "fault" else Priority.ACK)
+    assert m.priority == (Priority.SAFETY if kind == "fault" else Priority.ACK)
 
 
 def test_covered_transitions_are_silent_and_cannot_resume_names_the_faults():

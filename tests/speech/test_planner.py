@@ -50,9 +50,9 @@ def test_a_fault_interrupts_a_scene_message_and_an_ack_waits_behind_the_fault():
     assert said and said[0].kind == "obstacle"
     fault = planner.on_transition(0.5, "fault", "lidar_stale: newest lidar message is 0.6 s old")
     assert [u.text for u in fault] == ["stopping: LiDAR lost"] and fault[0].t_s == 0.5 and fault[0].interrupts
-    assert planner.on_transition(0.6, "speed", "speed 1.0 m/s") == [], "faults first: the ack waits"
-    later = planner.on_command(3.0, 0.0, 0.0)
-    assert [u.text for u in later] == ["speed 1.0"]
+    assert planner.on_transition(0.6, "speed", "speed 1.0 m/s") == [], "faults first: the ack waits..."
+    assert [u.text for u in planner.on_command(1.0, 0.0, 0.0)] == ["speed 1.0"], "...for half a second"
+    assert [u.text for u in planner.on_command(5.0, 0.0, 0.0)] == ["stopping: LiDAR lost"], "then the fault again"
 
 
 def test_faults_found_together_are_one_message():
@@ -95,7 +95,7 @@ def test_a_person_coming_towards_us_is_said_once_then_warned_and_the_handler_nev
 def test_a_person_about_to_walk_into_the_pair_is_a_safety_warning():
     said = walk(SpeechPlanner(), 6, people=lambda t: (person(0.9 * t + 1.4 - 0.8 * t, 0.1, -0.8, 0.0),))
     warnings = [u for u in said if u.priority == Priority.SAFETY]
-    assert warnings and warnings[0].text.startswith("careful: person 12 o'clock")
+    assert warnings and warnings[0].text == "careful: person, 12 o'clock" and warnings[0].distance_m < 1.6
 
 
 def test_a_junction_is_announced_after_the_pair_has_walked_a_little():

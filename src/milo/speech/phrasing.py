@@ -98,6 +98,8 @@ class Message:
     """Objects: the clock hour stated."""
     distance_m: float | None = None
     """Objects: the unrounded distance robot centre -> object centre."""
+    again: bool = False
+    """A message cut short, to be said again: it waits for silence, cutting nothing."""
 
 
 _SPEED = re.compile(r"speed (?:stays )?(\d+(?:\.\d+)?)")
@@ -128,7 +130,7 @@ def acknowledge(kind: str, text: str, faults: Sequence[str] = (), at_junction: b
         if mode == "walking":
             return Message(text="walking", kind="state", priority=Priority.ACK, topic="mode")
         if mode == "wait_resume":
-            return Message(text="all clear: press centre to walk", kind="fault", priority=Priority.SAFETY, topic="mode")
+            return Message(text="all clear: press centre to walk", kind="fault", priority=Priority.ACK, topic="mode")
         return None
     if kind == "turn":
         if text.startswith("turning "):

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -50,6 +51,8 @@ class PlannerConfig:
     junction is announced again as one)."""
     memory_s: float = 60.0
     """Announced objects and junctions are remembered this long."""
+    safety_uncut_s: float = 0.5
+    """The first this-many seconds of a safety message are never cut by an acknowledgement."""
     blocked_steps: int = 3
     """Control steps with the filter holding back a walking command before "stopping: path blocked"."""
     blocked_clear_s: float = 3.0
@@ -84,6 +87,7 @@ class SpeechPlanner:
         self._pending: list[_Pending] = []
         self._busy_until = -math.inf
         self._busy_priority = Priority.SCENE
+        self._current: tuple[Message, float] | None = None
         self._last_scene_s = -math.inf
         self._poses: deque[tuple[float, np.ndarray]] = deque(maxlen=40)
         self._walked_m = 0.0
@@ -154,8 +158,9 @@ class SpeechPlanner:
             new = p.motion == "close" and self._said_people.get(p.track) != "close"
             if new and self._may_say(Priority.SAFETY, t_s):
                 self._said_people[p.track] = "close"
-                out.append(self._speak(_placed(f"careful: person {_where(p)}", "pedestrian", Priority.SAFETY, p),
-                                       t_s))
+                warning = _placed(f"careful: person, {clock_hour(p.bearing_rad)} o'clock", "pedestrian",
+                                  Priority.SAFETY, p)
+                out.append(self._speak(warning, t_s))
         if self._pending or t_s < self._busy_until or t_s - self._last_scene_s < cfg.scene_interval_s - 1e-9:
             return out
         message = self._choose(t_s, layout, obstacles, people)
@@ -266,21 +271,33 @@ class SpeechPlanner:
                 taken = [p for p in self._pending if p.message.topic.startswith("fault:")]
                 words = dict.fromkeys(p.message.text.removeprefix("stopping: ") for p in taken)
                 first = Message(text="stopping: " + ", ".join(words), kind="fault", priority=Priority.SAFETY,
-                                topic=first.topic)
-            if not self._may_say(first.priority, now_s):
+                                topic=first.topic, again=all(p.message.again for p in taken))
+            if not (now_s >= self._busy_until if first.again else self._may_say(first.priority, now_s)):
                 break
             self._pending = [p for p in self._pending if all(p is not q for q in taken)]
             out.append(self._speak(first, now_s))
         return out
 
     def _may_say(self, priority: Priority, now_s: float) -> bool:
-        """Whether a message of ``priority`` may start now: silence, or it cuts what is playing (safety cuts
-        anything else; an acknowledgement cuts the scene and an older acknowledgement)."""
+        """Whether a message of ``priority`` may start now: silence, or it cuts what is playing. Safety cuts
+        anything else; an acknowledgement cuts the scene, an older acknowledgement, and a safety message once
+        its first ``safety_uncut_s`` have been said (the handler often presses because of it, and must hear
+        within 0.5 s that the press was taken; the cut message is said again after)."""
         busy = self._busy_priority
-        return now_s >= self._busy_until or priority < busy or priority == busy == Priority.ACK
+        if now_s >= self._busy_until or priority < busy or priority == busy == Priority.ACK:
+            return True
+        current = self._current
+        return (priority == Priority.ACK and busy == Priority.SAFETY and current is not None
+                and now_s - current[1] >= self.config.safety_uncut_s)
 
     def _speak(self, message: Message, now_s: float) -> Utterance:
         cfg = self.config
+        current = self._current
+        if (current is not None and now_s < self._busy_until and current[0].priority == Priority.SAFETY
+                and message.priority == Priority.ACK and current[0].clock is None):
+            # an acknowledgement cut a fault message short: it comes again after
+            self._wait(dataclasses.replace(current[0], again=True), now_s)
+        self._current = (message, now_s)
         self._busy_until = now_s + len(message.text) / cfg.chars_per_s + cfg.gap_s
         self._busy_priority = message.priority
         return Utterance(t_s=now_s, text=message.text, kind=message.kind, priority=message.priority,
