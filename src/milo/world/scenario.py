@@ -100,13 +100,16 @@ class _Reader:
     def __init__(self, source: str) -> None:
         self.source = source
 
-    def fail(self, key: str, expected: str, got: Any = None) -> ScenarioError:
-        got_txt = "" if got is None else f", got {_short(got)}"
-        return ScenarioError(f"{self.source}: key '{key}': expected {expected}{got_txt}")
+    def fail(self, key: str, expected: str, got: Any = None, *, described: bool = False) -> ScenarioError:
+        """The error for ``key``; ``got`` is the value found (shown as its repr) or, ``described``,
+        a description of it."""
+        got_txt = "" if got is None else f", got {got if described else _short(got)}"
+        where = f"key '{key}'" if key else "top level"
+        return ScenarioError(f"{self.source}: {where}: expected {expected}{got_txt}")
 
     def mapping(self, value: Any, key: str, allowed: set[str] | None = None) -> dict:
         if not isinstance(value, dict):
-            raise self.fail(key, "a mapping", value)
+            raise self.fail(key, "a mapping" if key else "a mapping of scenario keys (an empty file?)", value)
         if allowed is not None:
             unknown = sorted(set(value) - allowed, key=str)
             if unknown:
@@ -194,7 +197,7 @@ def _path(d: Any, key: str, r: _Reader) -> Path:
     length = _polyline_length_m(points)
     if not lo <= length <= hi:
         raise r.fail(f"{key}.points", f"points spanning {lo:g} to {hi:g} m along the path",
-                     f"{length:.3g} m ({points.tolist()})")
+                     f"{length:.4g} m", described=True)
     return Path(
         kind=kind,  # type: ignore[arg-type]
         points=points,
@@ -230,7 +233,7 @@ def _pedestrian(d: Any, key: str, r: _Reader, folder: FsPath, time_limit_s: floa
     track = _track(d, key, r, folder)
     if track.times_s[-1] < 0.0 or track.times_s[0] > time_limit_s:
         raise r.fail(f"{key}.start_s", f"a pedestrian present between 0 and the time limit ({time_limit_s:g} s)",
-                     f"one walking from {track.times_s[0]:.1f} to {track.times_s[-1]:.1f} s")
+                     f"one walking from {track.times_s[0]:.1f} to {track.times_s[-1]:.1f} s", described=True)
     return dataclasses.replace(track, gives_way=gives_way)
 
 
@@ -255,7 +258,8 @@ def _track(d: dict, key: str, r: _Reader, folder: FsPath) -> PedestrianTrack:
     try:
         ids = trajectory_ids(file)
     except ValueError as e:
-        raise r.fail(f"{key}.trajectory", "an ETH/UCY table of 'frame id label x_m y_m' rows", str(e)) from e
+        raise r.fail(f"{key}.trajectory", "an ETH/UCY table of 'frame id label x_m y_m' rows", str(e),
+                     described=True) from e
     ped_id = d.get("id")
     if isinstance(ped_id, bool) or not isinstance(ped_id, int) or not 0 <= ped_id <= LIMITS.trajectory_id:
         raise r.fail(f"{key}.id", f"an integer pedestrian id in [0, {LIMITS.trajectory_id}]", ped_id)
@@ -292,7 +296,7 @@ def _handler(d: Any, r: _Reader) -> HandlerSpec:
         if gap < need:
             raise r.fail("handler", f"a handle set-up that puts the handler's {GO2.handler_radius_m:g} m circle "
                          f"{LIMITS.handler_clearance_m:g} m clear of the robot",
-                         f"one {gap - GO2.handler_radius_m:.2f} m from it")
+                         f"one {gap - GO2.handler_radius_m:.2f} m from it", described=True)
     return spec
 
 
@@ -310,7 +314,7 @@ def _check_map_size(paths: tuple[Path, ...], bounds: tuple[float, ...] | None, r
     w, h = x1 - x0, y1 - y0
     if w * h > LIMITS.map_area_m2 or max(w, h) > LIMITS.map_side_m:
         raise r.fail(key, f"a map of at most {LIMITS.map_area_m2:g} m^2 with sides up to {LIMITS.map_side_m:g} m",
-                     f"{w:.0f} x {h:.0f} m")
+                     f"{w:.0f} x {h:.0f} m", described=True)
 
 
 def world_from_dict(data: Any, source: str = "<dict>", folder: FsPath | None = None, check: bool = True) -> World:
