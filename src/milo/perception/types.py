@@ -30,7 +30,10 @@ def _real(value: Any) -> float | None:
     """``value`` as a finite float, or None for anything else (bools, strings, nan, inf)."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
         return None
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond float range
+        return None
     return number if math.isfinite(number) else None
 
 
