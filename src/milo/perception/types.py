@@ -37,10 +37,15 @@ def _real(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _stamp(what: str, value: Any) -> float:
     stamp = _real(value)
     if stamp is None:
-        raise PerceptionInputError(f"{what}: stamp_s = {value!r}: expected a finite time in seconds")
+        raise PerceptionInputError(f"{what}: stamp_s = {_shown(value)}: expected a finite time in seconds")
     return stamp
 
 
@@ -48,11 +53,11 @@ def _reals(what: str, name: str, values: Any, n: int, meaning: str) -> tuple[flo
     """``n`` finite numbers, or ``PerceptionInputError`` naming the field and the first bad value."""
     items = tuple(values) if isinstance(values, tuple | list | np.ndarray) else None
     if items is None or len(items) != n:
-        raise PerceptionInputError(f"{what}: {name} = {values!r}: expected {n} finite numbers ({meaning})")
+        raise PerceptionInputError(f"{what}: {name} = {_shown(values)}: expected {n} finite numbers ({meaning})")
     out = tuple(_real(v) for v in items)
     for k, v in enumerate(out):
         if v is None:
-            raise PerceptionInputError(f"{what}: {name}[{k}] = {items[k]!r} is not finite: expected {n} finite "
+            raise PerceptionInputError(f"{what}: {name}[{k}] = {_shown(items[k])} is not finite: expected {n} finite "
                                        f"numbers ({meaning})")
     return out  # type: ignore[return-value]
 
@@ -157,7 +162,7 @@ class HandleReading:
         _reals(f"handle reading at t={stamp:.3f} s", "(azimuth_rad, elevation_rad, length_m)",
                (self.azimuth_rad, self.elevation_rad, self.length_m), 3, "encoder angles in rad, length in m")
         if self.length_m <= 0:
-            raise PerceptionInputError(f"handle reading at t={stamp:.3f} s: length_m = {self.length_m!r}: "
+            raise PerceptionInputError(f"handle reading at t={stamp:.3f} s: length_m = {_shown(self.length_m)}: "
                                        "expected a positive length")
         return self
 
@@ -197,6 +202,6 @@ class DpadPress:
         stamp = _stamp("d-pad press", self.stamp_s)
         buttons = get_args(DpadButton)
         if not isinstance(self.button, str) or self.button not in buttons:
-            raise PerceptionInputError(f"d-pad press at t={stamp:.3f} s: button {self.button!r}: expected one of "
+            raise PerceptionInputError(f"d-pad press at t={stamp:.3f} s: button {_shown(self.button)}: expected one of "
                                        f"{list(buttons)}")
         return self
