@@ -155,6 +155,10 @@ class FakeGo2:
         self.link_up = True
         self.muted: set[str] = set()
         """Streams the robot has stopped sending (the link stays up)."""
+        self.garbled: set[str] = set()
+        """Streams whose next message comes without its payload (then this stream is taken out again)."""
+        self.move_status = 0
+        """The status code the robot answers Move with (0: done)."""
         self.factory_calls: list[tuple[Go2Config, str | None]] = []
         self.connections = 0
         self.sent: dict[str, int] = {"lidar": 0, "odometry": 0}
@@ -242,8 +246,10 @@ class FakePubSub:
         payload = {"header": {"identity": identity},
                    "parameter": parameter if isinstance(parameter, str) else json.dumps(parameter)}
         self.robot.record({"type": "req", "topic": topic, "data": payload})
-        self.robot.command(options["api_id"], options.get("parameter"))
-        return {"type": "res", "topic": topic, "data": {"header": {"identity": identity, "status": {"code": 0}},
+        code = self.robot.move_status if options["api_id"] == SPORT_CMD["Move"] else 0
+        if code == 0:
+            self.robot.command(options["api_id"], options.get("parameter"))
+        return {"type": "res", "topic": topic, "data": {"header": {"identity": identity, "status": {"code": code}},
                                                         "data": ""}}
 
 
@@ -327,7 +333,11 @@ class FakeConnection:
                 robot.step(period)
             callback = self.datachannel.pub_sub.subscriptions.get(topic)
             if robot.link_up and stream not in robot.muted and callback is not None:
-                callback(robot.pose_message() if stream == "odometry" else robot.lidar_message())
+                message = robot.pose_message() if stream == "odometry" else robot.lidar_message()
+                if stream in robot.garbled:
+                    robot.garbled.discard(stream)
+                    message = {"type": "msg", "topic": topic, "data": {"frame_id": "odom"}}
+                callback(message)
                 robot.sent[stream] += 1
 
     async def disconnect(self) -> None:
@@ -558,6 +568,38 @@ def test_frozen_robot_stamps_fall_back_to_the_receive_time(camera_file, no_key):
         backend.close()
     assert all(b > a for a, b in itertools.pairwise(stamps)) and clock.now() - stamps[-1] < 0.2
     assert lidar_age < 0.3
+
+
+def test_malformed_messages_are_skipped_and_counted(no_key):
+    robot = FakeGo2(RealClock())
+    backend = Go2Backend(Go2Config(ip="10.0.0.2", key_file=no_key, camera="off"), connection_factory=robot.connection)
+    backend.start()
+    try:
+        time.sleep(0.5)
+        robot.garbled |= {"odometry", "lidar"}
+        time.sleep(0.5)
+        fresh = backend.clock.now() - backend.odometry().stamp_s
+    finally:
+        backend.close()
+    assert backend.counts["bad"] == 2 and fresh < 0.3 and backend.health().last_error is None
+
+
+def test_a_refused_move_is_a_fault_naming_the_fix(no_key):
+    robot = FakeGo2(RealClock())
+    robot.move_status = 7002
+    backend = Go2Backend(Go2Config(ip="10.0.0.2", key_file=no_key, camera="off"), connection_factory=robot.connection)
+    backend.start()
+    try:
+        backend.send_velocity(0.3, 0.0, 0.0)
+        time.sleep(0.2)
+        health = backend.health()
+        with pytest.raises(BackendError, match="refused Move"):
+            backend.send_velocity(0.3, 0.0, 0.0)
+        backend.stop()  # the runtime's halt: the next centre press may try again
+        assert backend.health().connected
+    finally:
+        backend.close()
+    assert not health.connected and "stand it up with the remote" in health.last_error
 
 
 # -- failures -------------------------------------------------------------------------------------------

@@ -311,6 +311,7 @@ class Go2Backend(RobotBackend):
         self._lidar_stamps = StampMapper(self.config.frozen_stamp_count)
         self._raw_frame: tuple[np.ndarray, float] | None = None
         self._tasks: set[asyncio.Task[None]] = set()
+        self._watcher: concurrent.futures.Future[None] | None = None
         self.conversion_s: dict[str, deque[float]] = {s: deque(maxlen=2000) for s in ("lidar", "odometry", "camera")}
         """Wall seconds from a message's arrival to its converted value being readable, per stream."""
         self.conversion_cpu_s: dict[str, deque[float]] = {s: deque(maxlen=2000) for s in self.conversion_s}
@@ -339,7 +340,7 @@ class Go2Backend(RobotBackend):
             raise BackendError("go2: say where the robot is: --go2-ip IP, --go2-serial SN or --go2-ap (its own Wi-Fi)")
         real = clock if isinstance(clock, RealClock) else RealClock()
         backend = cls(config, clock=real, handle=handle_from_cli(args, clock=real))
-        read_key(config)
+        backend._key_source = read_key(config)[1]
         backend._load_camera()
         return backend
 
@@ -377,7 +378,7 @@ class Go2Backend(RobotBackend):
                 future.cancel()
                 raise BackendError(library_message(TimeoutError(), self.config)) from None
             self._connected = True
-            self._watch_future = asyncio.run_coroutine_threadsafe(self._watch(), self._loop)
+            self._watcher = asyncio.run_coroutine_threadsafe(self._watch(), self._loop)
         except BaseException:
             self.close()
             raise
@@ -470,7 +471,7 @@ class Go2Backend(RobotBackend):
                 try:
                     await self._connect()
                 except BackendError as e:
-                    self._last_error = f"go2: link lost; reconnecting failed: {e}"
+                    self._last_error = f"go2: link lost; reconnecting failed: {str(e).removeprefix('go2: ')}"
                     continue
                 with self._lock:
                     self._moving = False
@@ -480,7 +481,8 @@ class Go2Backend(RobotBackend):
 
     # -- incoming messages (the loop thread) -----------------------------------------------
 
-    def _bad(self, what: str, message: Any, error: Exception) -> None:
+    def _bad(self, what: str, error: Exception) -> None:
+        """Count a malformed message (skipped) and say so now and then."""
         self.counts["bad"] += 1
         if self.counts["bad"] in (1, 10, 100, 1000):
             log.warning("go2: malformed %s message (%s: %s), skipped (%d so far)", what, type(error).__name__, error,
@@ -497,7 +499,7 @@ class Go2Backend(RobotBackend):
             x, y, z = float(p["x"]), float(p["y"]), float(p["z"])
             yaw = yaw_from_quaternion(float(q["x"]), float(q["y"]), float(q["z"]), float(q["w"]))
         except (KeyError, TypeError, ValueError) as e:
-            self._bad("pose", message, e)
+            self._bad("pose", e)
             return
         self._last_pose_recv_s = now
         stamp = self._pose_stamps.map(robot_s, now)
@@ -530,7 +532,7 @@ class Go2Backend(RobotBackend):
             points = voxel_points(data, self._ground_z_m)
             robot_s = float(data["stamp"])
         except (KeyError, TypeError, ValueError) as e:
-            self._bad("voxel map", message, e)
+            self._bad("voxel map", e)
             return
         _, x, y, yaw = self._poses[-1]
         mx, my, mz = self.config.lidar_mount_m
@@ -565,7 +567,7 @@ class Go2Backend(RobotBackend):
                     image = self._rectifier.rectify(raw)
                     self.values.put("camera", CameraFrame(image=image, camera=self._calibration.camera, stamp_s=now))
             except Exception as e:  # a frame of the wrong size (another calibration) or a broken one
-                self._bad("video", frame, e)
+                self._bad("video", e)
                 continue
             self.counts["camera"] += 1
             self.conversion_s["camera"].append(time.perf_counter() - w0)
