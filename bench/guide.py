@@ -9,7 +9,8 @@ shipped policy. Shipped
 scenarios run back to back until ``--duration-s`` of real time. The reference measured in the same
 run is one policy call alone on an idle loop (torch at 1 thread), against the policy loop's tick.
 
-    milo bench guide [--duration-s 300] [--fast-scenario demo_crossing] [--fast-s 20]
+    milo bench guide [--duration-s 300 (0: fast runs only)] [--fast-scenario demo_crossing] [--fast-s 20]
+                     [--fast-repeats 3]
 """
 
 from __future__ import annotations
@@ -90,28 +91,37 @@ def realtime(duration_s: float, policy: Path, record_dir: Path) -> dict:
             "process_cpu_share_of_2_cores": cpu / elapsed / 2.0}
 
 
-def fast(scenario: str, seconds: float, policy: Path, record_dir: Path) -> dict:
-    """The same stack on the simulated clock: real-time factor, and the recording's CPU cost."""
-    out = {}
-    for recording in (False, True):
-        world = load_scenario(scenario)
-        backend = SimBackend(world, seed=0, clock=SimClock())
-        cpu0, w0 = _cpu_s(), time.perf_counter()
-        sinks = ()
-        rec = None
-        if recording:
-            rec = Recorder(record_dir / "fast.mcap").start()
-            sinks = (rec,)
-        result = run_session(backend, PolicyNav(policy), build_pipeline(detector="lidar"),
-                             SessionConfig(speed_mps=world.speed_mps, max_duration_s=seconds), sinks=sinks)
-        if rec is not None:
-            rec.close()
-        key = "with_recording" if recording else "without_recording"
-        out[key] = {"sim_s": result.duration_s, "wall_s": time.perf_counter() - w0, "cpu_s": _cpu_s() - cpu0,
-                    "realtime_factor": result.duration_s / result.wall_s,
-                    "file_mb": (record_dir / "fast.mcap").stat().st_size / 1e6 if recording else None}
-    a, b = out["without_recording"], out["with_recording"]
-    out["recording_cpu_overhead"] = (b["cpu_s"] - a["cpu_s"]) / a["cpu_s"]
+def _fast_run(scenario: str, seconds: float, policy: Path, record_path: Path | None) -> dict:
+    world = load_scenario(scenario)
+    backend = SimBackend(world, seed=0, clock=SimClock())
+    cpu0, w0 = _cpu_s(), time.perf_counter()
+    rec = Recorder(record_path).start() if record_path is not None else None
+    result = run_session(backend, PolicyNav(policy), build_pipeline(detector="lidar"),
+                         SessionConfig(speed_mps=world.speed_mps, max_duration_s=seconds),
+                         sinks=(rec,) if rec is not None else ())
+    if rec is not None:
+        rec.close()
+    return {"sim_s": result.duration_s, "wall_s": time.perf_counter() - w0, "cpu_s": _cpu_s() - cpu0,
+            "realtime_factor": result.duration_s / result.wall_s,
+            "file_mb": record_path.stat().st_size / 1e6 if record_path is not None else None}
+
+
+def fast(scenario: str, seconds: float, policy: Path, record_dir: Path, repeats: int) -> dict:
+    """The same stack on the simulated clock: real-time factor, and the recording's CPU cost. A short
+    warm-up run first (numba's first calls, file caches), then runs without and with the recording in
+    turn, ``repeats`` of each; medians."""
+    _fast_run(scenario, min(seconds, 3.0), policy, None)
+    runs: dict[str, list[dict]] = {"without_recording": [], "with_recording": []}
+    for i in range(repeats):
+        runs["without_recording"].append(_fast_run(scenario, seconds, policy, None))
+        runs["with_recording"].append(_fast_run(scenario, seconds, policy, record_dir / f"fast{i}.mcap"))
+    out: dict = {key: {"runs": r, **{f"median_{k}": float(np.median([x[k] for x in r]))
+                                     for k in ("wall_s", "cpu_s", "realtime_factor")}}
+                 for key, r in runs.items()}
+    a, b = out["without_recording"]["median_cpu_s"], out["with_recording"]["median_cpu_s"]
+    out["recording_cpu_overhead"] = (b - a) / a
+    out["with_recording"]["file_mb_per_sim_min"] = float(np.median(
+        [x["file_mb"] / x["sim_s"] * 60.0 for x in runs["with_recording"]]))
     return out
 
 
@@ -136,6 +146,7 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=300.0, help="real-time seconds of guiding")
     ap.add_argument("--fast-scenario", default="demo_crossing")
     ap.add_argument("--fast-s", type=float, default=20.0, help="simulated seconds of the fast runs")
+    ap.add_argument("--fast-repeats", type=int, default=3, help="fast runs without and with the recording, each")
     args = ap.parse_args()
     policy = find_default_policy()
     if policy is None:
@@ -143,8 +154,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         reference = policy_alone(policy)
-        fast_runs = fast(args.fast_scenario, args.fast_s, policy, folder)
-        rt = realtime(args.duration_s, policy, folder)
+        fast_runs = fast(args.fast_scenario, args.fast_s, policy, folder, args.fast_repeats)
+        rt = realtime(args.duration_s, policy, folder) if args.duration_s > 0 else None
     emit({"benchmark": "guide", **provenance(),
           "config": {"duration_s": args.duration_s, "backend": "sim (full-size synthetic sensors)",
                      "perception": "weight-free (colour segmentation, LiDAR clusters)",
@@ -152,7 +163,7 @@ def main() -> None:
           "realtime": rt, "fast": fast_runs,
           "reference_policy_call_alone_ms": reference,
           "policy_tick_over_call_alone": float(np.median(rt["policy_tick_ms_median_per_episode"]))
-          / reference["median"]})
+          / reference["median"] if rt else None})
 
 
 if __name__ == "__main__":
