@@ -19,6 +19,7 @@ import numpy as np
 from milo.perception.depth import DepthCalibration
 from milo.perception.detection import PERSON, Detection, HogPeopleDetector
 from milo.perception.errors import BackendUnavailableError
+from milo.perception.ground import GroundSeedSegmenter
 from milo.perception.segmentation import ColourSeedSegmenter, SegmentationResult, check_rgb, prompt_points
 from milo.perception.weights import DEPTH_ANYTHING, MOBILE_SAM, SEGFORMER, YOLO26N, resolve_weights
 
@@ -208,13 +209,19 @@ class SamSegmenter:
         return SegmentationResult(mask=mask, method=self.name, degraded=False)
 
 
-def build_pipeline(*, segmenter: str = "colour", detector: str = "hog", depth: str = "none",
+SEGMENTERS: tuple[str, ...] = ("ground", "colour", "segformer", "sam")
+"""Segmenter names ``build_pipeline`` takes: the weight-free default (``ground``: region growing with an edge
+barrier, ``milo.perception.ground``), the earlier colour-only growth (``colour``), and the two model-backed ones."""
+
+
+def build_pipeline(*, segmenter: str = "ground", detector: str = "hog", depth: str = "none",
                    allow_download: bool = False) -> Any:
     """A ``PerceptionPipeline`` with stages chosen by name (the ``milo perceive`` options)."""
     from milo.perception.pipeline import PerceptionPipeline
 
-    segmenters = {"colour": ColourSeedSegmenter, "segformer": lambda: SegformerSegmenter.from_pretrained(
-        allow_download=allow_download), "sam": lambda: SamSegmenter.from_pretrained(allow_download=allow_download)}
+    segmenters = {"ground": GroundSeedSegmenter, "colour": ColourSeedSegmenter,
+                  "segformer": lambda: SegformerSegmenter.from_pretrained(allow_download=allow_download),
+                  "sam": lambda: SamSegmenter.from_pretrained(allow_download=allow_download)}
     detectors = {"lidar": lambda: None, "hog": HogPeopleDetector,
                  "yolo": lambda: YoloDetector.from_pretrained(allow_download=allow_download)}
     depths = {"none": lambda: None, "depth-anything": lambda: DepthAnythingEstimator.from_pretrained(

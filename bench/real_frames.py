@@ -1,0 +1,129 @@
+"""Walkable segmentation on the Go2's real frames, their synthetic stand-ins and the synthetic camera: the
+weight-free default before (``bench/reference_segmentation.py``, colour-only growth) and now
+(``milo.perception.ground.GroundSeedSegmenter``), measured in the same run.
+
+- real frames (``outdoor``, ``snow``) and stand-ins (``glass_corridor``, ``tiled_plaza``, ``gravel_path``):
+  IoU against the reference mask (the paper's NanoSAM masks; the stand-ins' are derived from them);
+  ``facing_wall``: the share of the frame called walkable (the right answer is 0);
+- the synthetic camera (900 x 400): IoU against the ray-cast truth of frames at 0, 2 and 4 m along each
+  shipped scenario's first path from its start;
+- milliseconds per frame at one thread (real frames 362 x 152, synthetic 900 x 400), repeats interleaved.
+
+    milo bench real_frames [--repeats 5] [--scenarios NAME,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import reference_segmentation as ref
+from _common import emit, provenance, summary
+
+from milo.perception.ground import GroundSeedConfig, GroundSeedSegmenter
+from milo.perception.real_frames import LabelledFrame, all_conditions
+from milo.robot.sim_sensors import HIT_GROUND, SimSensors
+from milo.spec import Label
+from milo.world.scenario import load_scenario
+
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "src" / "milo" / "scenarios"
+
+
+def score(mask: np.ndarray, frame: LabelledFrame) -> float:
+    """IoU with the reference mask, or the walkable share where the reference has no walkable pixel."""
+    if not frame.walkable.any():
+        return float(mask.mean())
+    return float((mask & frame.walkable).sum() / max((mask | frame.walkable).sum(), 1))
+
+
+def true_walkable(sensors: SimSensors, pose: np.ndarray, t_s: float) -> np.ndarray:
+    """(H, W) bool: camera pixels whose ray first meets walkable ground (the simulator's ray cast; as
+    ``tests/perception/test_segmentation.py``)."""
+    cam = sensors.camera
+    dirs = sensors._cam_dirs
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    d = np.column_stack([c * dirs[:, 0] - s * dirs[:, 1], s * dirs[:, 0] + c * dirs[:, 1], dirs[:, 2]])
+    o = np.array([pose[0] + c * cam.extrinsics.position_m[0], pose[1] + s * cam.extrinsics.position_m[0],
+                  cam.extrinsics.position_m[2]])
+    t_hit, kind, _, _ = sensors._cast(np.broadcast_to(o, d.shape), d, 12.0, t_s)
+    hit = o + t_hit[:, None] * d
+    return ((kind == HIT_GROUND) & (sensors.raster.label_at(hit[:, :2]) == Label.WALKABLE)).reshape(cam.shape)
+
+
+def synthetic_frames(name: str, along_m: tuple[float, ...] = (0.0, 2.0, 4.0)) -> list[LabelledFrame]:
+    """Frames of scenario ``name`` at ``along_m`` along its first path from the point nearest its start, facing
+    along the path, at t = 1 s (pedestrians where they are then), with their ray-cast truth."""
+    world = load_scenario(name)
+    sensors = SimSensors(world=world, seed=0)
+    line = world.paths[0].centerline()
+    seg = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))]
+    s0 = seg[int(np.argmin(np.linalg.norm(line - np.asarray(world.start[:2]), axis=1)))]
+    out = []
+    for d in along_m:
+        s = min(s0 + d, seg[-1] - 0.5)
+        k = min(int(np.searchsorted(seg, s)), len(line) - 2)
+        xy = line[k] + (s - seg[k]) * (line[k + 1] - line[k]) / max(seg[k + 1] - seg[k], 1e-9)
+        heading = np.arctan2(*(line[k + 1] - line[k])[::-1])
+        pose = np.array([xy[0], xy[1], heading])
+        out.append(LabelledFrame(name=f"{name}@{d:g}m", image=sensors.camera_frame(pose, 1.0).image,
+                                 walkable=true_walkable(sensors, pose, 1.0), real=False,
+                                 source="synthetic camera, ray-cast truth"))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5, help="timing repeats over every frame, interleaved")
+    ap.add_argument("--scenarios", default="", help="comma-separated scenario names (default: every shipped one)")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+
+    names = [n for n in args.scenarios.split(",") if n] or sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
+    conditions = all_conditions()
+    synthetic = [f for n in names for f in synthetic_frames(n)]
+    segmenters = {"old": ref.ColourSeedSegmenter(), "new": GroundSeedSegmenter()}
+    for seg in segmenters.values():  # warm-up: numba compilation
+        seg.segment(conditions[0].image)
+
+    result: dict = {"benchmark": "real_frames", **provenance(),
+                    "config": {"new": vars(GroundSeedConfig()), "old": vars(ref.ColourSeedConfig()),
+                               "scenarios": names, "synthetic_frames": len(synthetic), "repeats": args.repeats,
+                               "threads": 1}}
+    rows = {}
+    for f in conditions:
+        rows[f.name] = {"real": f.real, "source": f.source,
+                        "metric": "iou" if f.walkable.any() else "walkable_fraction",
+                        **{k: round(score(s.segment(f.image).mask, f), 4) for k, s in segmenters.items()}}
+    result["conditions"] = rows
+    scored = [r for r in rows.values() if r["metric"] == "iou"]
+    result["conditions_iou_min"] = {k: min(r[k] for r in scored) for k in segmenters}
+    result["conditions_iou_mean"] = {k: round(float(np.mean([r[k] for r in scored])), 4) for k in segmenters}
+
+    per_scenario: dict[str, dict[str, list[float]]] = {}
+    for f in synthetic:
+        entry = per_scenario.setdefault(f.name.split("@")[0], {k: [] for k in segmenters})
+        for k, s in segmenters.items():
+            entry[k].append(score(s.segment(f.image).mask, f))
+    result["synthetic_iou_per_scenario"] = {n: {k: round(float(np.mean(v)), 4) for k, v in e.items()}
+                                            for n, e in per_scenario.items()}
+    every = {k: np.array([x for e in per_scenario.values() for x in e[k]]) for k in segmenters}
+    result["synthetic_iou"] = {k: {"mean": round(float(v.mean()), 4), "min": round(float(v.min()), 4)}
+                               for k, v in every.items()}
+
+    times: dict[str, dict[str, list[float]]] = {k: {"real_ms": [], "synthetic_ms": []} for k in segmenters}
+    for _ in range(args.repeats):
+        for k, s in segmenters.items():
+            for key, frames in (("real_ms", conditions), ("synthetic_ms", synthetic)):
+                for f in frames:
+                    t0 = time.perf_counter()
+                    s.segment(f.image)
+                    times[k][key].append(1e3 * (time.perf_counter() - t0))
+    result["time_per_frame_ms"] = {k: {key: summary(np.array(v)) for key, v in t.items()} for k, t in times.items()}
+    emit(result)
+
+
+if __name__ == "__main__":
+    main()

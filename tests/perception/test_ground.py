@@ -1,0 +1,87 @@
+"""The weight-free default segmenter on the Go2's real frames (against the paper's NanoSAM masks), on their
+synthetic stand-ins and on the synthetic camera (against the ray-cast truth), against the colour-only
+default it replaced."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from milo.perception.errors import PerceptionInputError
+from milo.perception.ground import GroundSeedConfig, GroundSeedSegmenter
+from milo.perception.models import SEGMENTERS, build_pipeline
+from milo.perception.real_frames import REAL_FRAMES, STAND_INS, real_frame
+from milo.perception.segmentation import ColourSeedSegmenter
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_segmentation import true_walkable
+
+
+def iou(mask: np.ndarray, truth: np.ndarray) -> float:
+    return float((mask & truth).sum() / (mask | truth).sum())
+
+
+@pytest.mark.parametrize("name", REAL_FRAMES)
+def test_real_frames_reach_the_nanosam_masks(name):
+    frame = real_frame(name)
+    res = GroundSeedSegmenter().segment(frame.image)
+    assert res.degraded and res.method == "ground-seed" and res.mask.shape == frame.walkable.shape
+    assert iou(res.mask, frame.walkable) >= 0.85
+
+
+def test_outdoor_no_longer_leaks_into_the_road():
+    frame = real_frame("outdoor")
+    assert iou(ColourSeedSegmenter().segment(frame.image).mask, frame.walkable) < 0.7
+    assert iou(GroundSeedSegmenter().segment(frame.image).mask, frame.walkable) > 0.9
+
+
+@pytest.mark.parametrize(("name", "at_least"), [("gravel_path", 0.9), ("glass_corridor", 0.75),
+                                                ("tiled_plaza", 0.5)])
+def test_stand_ins_do_better_than_the_colour_segmenter(name, at_least):
+    frame = STAND_INS[name]()
+    new = iou(GroundSeedSegmenter().segment(frame.image).mask, frame.walkable)
+    assert new >= at_least and new > iou(ColourSeedSegmenter().segment(frame.image).mask, frame.walkable)
+
+
+def test_facing_a_wall_nothing_is_walkable():
+    frame = STAND_INS["facing_wall"]()
+    assert ColourSeedSegmenter().segment(frame.image).mask.mean() > 0.9  # NanoSAM's mistake, too
+    assert GroundSeedSegmenter().segment(frame.image).mask.mean() < 0.02
+
+
+def test_synthetic_frame_matches_the_ray_cast_truth(demo_sensors, demo_frame):
+    truth = true_walkable(demo_sensors, np.array([3.0, 0.0, 0.0]), 4.0)
+    new = iou(GroundSeedSegmenter().segment(demo_frame.image).mask, truth)
+    assert new > 0.98 and new >= iou(ColourSeedSegmenter().segment(demo_frame.image).mask, truth) - 0.005
+
+
+@pytest.mark.parametrize("name", REAL_FRAMES)
+def test_a_larger_frame_is_grown_at_the_working_width_and_refined(name):
+    frame = real_frame(name)
+    big = np.repeat(np.repeat(frame.image, 3, axis=0), 3, axis=1)
+    mask = GroundSeedSegmenter().segment(big).mask
+    assert mask.shape == big.shape[:2] and iou(mask[1::3, 1::3], frame.walkable) >= 0.85
+
+
+def test_a_uniform_frame_is_all_ground_only_below_the_top_band():
+    image = np.full((100, 200, 3), 120, np.uint8)
+    image[:30] = (40, 90, 200)  # sky
+    mask = GroundSeedSegmenter().segment(image).mask
+    assert mask[32:].all() and not mask[:29].any()  # the edge itself is a barrier
+    cfg = GroundSeedConfig(wall_cover_fraction=1.0)
+    assert GroundSeedSegmenter(cfg).segment(np.full((100, 200, 3), 120, np.uint8)).mask.all()
+
+
+def test_bad_frames_are_refused():
+    with pytest.raises(PerceptionInputError, match="uint8 RGB"):
+        GroundSeedSegmenter().segment(np.zeros((400, 900, 3), dtype=np.float32))
+
+
+def test_build_pipeline_defaults_to_the_ground_segmenter():
+    assert build_pipeline().segmenter.name == "ground-seed"
+    assert build_pipeline(segmenter="colour").segmenter.name == "colour-seed"
+    with pytest.raises(ValueError, match=str(sorted(SEGMENTERS))):
+        build_pipeline(segmenter="nope")
