@@ -7,14 +7,20 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from milo.perception.errors import PerceptionInputError
 from milo.perception.ground import GroundSeedConfig, GroundSeedSegmenter
 from milo.perception.models import SEGMENTERS, build_pipeline
+from milo.perception.pipeline import PerceptionPipeline
 from milo.perception.real_frames import REAL_FRAMES, STAND_INS, real_frame
 from milo.perception.segmentation import ColourSeedSegmenter
+from milo.perception.types import CameraFrame
+from milo.robot.sim_sensors import SimSensors
+from milo.spec import Label
+from milo.world.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_segmentation import true_walkable
@@ -85,3 +91,27 @@ def test_build_pipeline_defaults_to_the_ground_segmenter():
     assert build_pipeline(segmenter="colour").segmenter.name == "colour-seed"
     with pytest.raises(ValueError, match=str(sorted(SEGMENTERS))):
         build_pipeline(segmenter="nope")
+
+
+def facing_the_tee_wall(segmenter, image=None, lidar: bool = True) -> np.ndarray:
+    """The fused BEV of a robot 0.7 m from the end wall of ``tee_end``, facing it, after two LiDAR sweeps and
+    two camera frames (``image`` in place of the synthetic camera's when given)."""
+    world = load_scenario("tee_end")
+    sensors = SimSensors(world=world, seed=0)
+    pose = np.array([0.0, 0.3, np.pi / 2])
+    pipe = PerceptionPipeline(segmenter=segmenter)
+    for t in (0.75, 1.0):
+        if lidar:
+            pipe.on_lidar(sensors.lidar(pose, t), pose)
+        frame = sensors.camera_frame(pose, t)
+        shown = frame.image if image is None else cv2.resize(image, frame.image.shape[1::-1])
+        pipe.on_camera(CameraFrame(image=shown, camera=frame.camera, stamp_s=t), pose)
+    return pipe.bev(pose, 1.0).labels
+
+
+def test_facing_a_wall_the_fused_bev_has_the_wall_and_no_ground_beyond():
+    for image in (None, STAND_INS["facing_wall"]().image):
+        labels = facing_the_tee_wall(GroundSeedSegmenter(), image)
+        wall_rows = np.flatnonzero((labels == Label.WALL).any(axis=1))
+        assert wall_rows.min() < 65  # the wall 0.7 m ahead: BEV row 100 - 35
+        assert not (labels[:wall_rows.min() + 3] == Label.WALKABLE).any()
