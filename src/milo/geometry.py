@@ -89,16 +89,42 @@ def rot2(yaw_rad: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def bezier(points: np.ndarray, n: int) -> np.ndarray:
+    """``n`` samples, evenly spaced in the curve parameter, of the Bezier curve with control
+    ``points`` (K, 2), any degree (scenario paths, generated roads, the costmap's candidates)."""
+    p = np.asarray(points, dtype=np.float64)
+    k = len(p) - 1
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    coeff = np.array([math.comb(k, i) for i in range(k + 1)], dtype=np.float64)
+    basis = coeff * t ** np.arange(k + 1) * (1.0 - t) ** (k - np.arange(k + 1))
+    return basis @ p
+
+
 def body_to_world(pose: np.ndarray, xy_body: np.ndarray) -> np.ndarray:
-    """(..., 2) body-frame points -> world frame, for a pose (x, y, yaw)."""
+    """Body-frame points -> world frame: (..., 2) points of one pose (x, y, yaw), or, for poses
+    (..., 3), points (..., 2) broadcast against them (each point in its own pose's frame).
+
+    The one 2-D rotation of the project; a vector (a velocity) rotates with a pose at the origin.
+    """
     pose = np.asarray(pose, dtype=np.float64)
-    return np.asarray(xy_body, dtype=np.float64) @ rot2(pose[2]).T + pose[:2]
+    xy = np.asarray(xy_body, dtype=np.float64)
+    if pose.ndim == 1:
+        return xy @ rot2(pose[2]).T + pose[:2]
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    return np.stack([pose[..., 0] + c * xy[..., 0] - s * xy[..., 1],
+                     pose[..., 1] + s * xy[..., 0] + c * xy[..., 1]], axis=-1)
 
 
 def world_to_body(pose: np.ndarray, xy_world: np.ndarray) -> np.ndarray:
-    """(..., 2) world-frame points -> body frame of a pose (x, y, yaw)."""
+    """Inverse of ``body_to_world``: world-frame points (..., 2) -> the body frame of one pose, or of
+    poses (..., 3) broadcast against them."""
     pose = np.asarray(pose, dtype=np.float64)
-    return (np.asarray(xy_world, dtype=np.float64) - pose[:2]) @ rot2(pose[2])
+    xy = np.asarray(xy_world, dtype=np.float64)
+    if pose.ndim == 1:
+        return (xy - pose[:2]) @ rot2(pose[2])
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    dx, dy = xy[..., 0] - pose[..., 0], xy[..., 1] - pose[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
 def handle_to_handler_body(

@@ -42,6 +42,8 @@ def test_evaluate_is_deterministic_for_a_seed() -> None:
     b = evaluate(ZeroPolicy(), num_episodes=4, num_envs=2, obs_size_px=20, seed=7)
     assert a == b
     assert np.isclose(a.mean_forward_mps, 0.9)
+    # held-out quality is the collision-free share; ``success_rate`` stays its old name for now
+    assert a.success_rate == a.collision_free_rate == a.to_dict()["success_rate"] == a.to_dict()["collision_free_rate"]
 
 
 def test_failed_episodes_name_the_same_worlds_in_a_longer_evaluation() -> None:

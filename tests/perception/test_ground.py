@@ -44,8 +44,8 @@ def test_outdoor_no_longer_leaks_into_the_road():
     assert iou(GroundSeedSegmenter().segment(frame.image).mask, frame.walkable) > 0.9
 
 
-@pytest.mark.parametrize(("name", "at_least"), [("gravel_path", 0.9), ("glass_corridor", 0.75),
-                                                ("tiled_plaza", 0.5)])
+@pytest.mark.parametrize(("name", "at_least"), [("gravel_path", 0.9), ("glass_corridor", 0.85),
+                                                ("tiled_plaza", 0.68)])
 def test_stand_ins_do_better_than_the_colour_segmenter(name, at_least):
     frame = STAND_INS[name]()
     new = iou(GroundSeedSegmenter().segment(frame.image).mask, frame.walkable)

@@ -1,5 +1,9 @@
 """Animated GIFs of recorded episodes, runs side by side: robot footprint, handler and pedestrians
-moving over the map, with their trails (the report's moving counterpart of its trajectory plots)."""
+moving over the map, with their trails (the report's moving counterpart of its trajectory plots).
+
+Pedestrians are drawn where the episode recorded them (``trajectory["pedestrians"]``, the
+simulator's positions with its timing shift and give-way offsets), never recomputed from the
+scenario's tracks; results written before they were recorded say so on the picture."""
 
 from __future__ import annotations
 
@@ -53,10 +57,10 @@ def _panel(base: np.ndarray, origin: tuple[float, float], res: float, world: Wor
     robot, handler = np.array(traj["robot"]), np.array(traj["handler"])
     k = min(k, len(robot) - 1)
     t_s = k * traj["dt_s"]
-    for track in world.pedestrians:
-        p = track.position(t_s)
-        if p is not None:
-            cv2.circle(img, tuple(_px(p, origin, res, h)[0]), max(1, int(track.radius_m / res)), (230, 194, 0), -1)
+    peds = traj.get("pedestrians") or []
+    for x, y, r in peds[k] if k < len(peds) else ():
+        if r > 0.0:
+            cv2.circle(img, tuple(_px((x, y), origin, res, h)[0]), max(1, int(r / res)), (230, 194, 0), -1)
     cv2.polylines(img, [_px(robot[: k + 1, :2], origin, res, h)], False, colour, 1, cv2.LINE_AA)
     cv2.polylines(img, [_px(handler[: k + 1], origin, res, h)], False, (128, 0, 128), 1, cv2.LINE_AA)
     hl, hw = GO2.half_length_m, GO2.half_width_m
@@ -65,6 +69,9 @@ def _panel(base: np.ndarray, origin: tuple[float, float], res: float, world: Wor
     cv2.circle(img, tuple(_px(handler[k], origin, res, h)[0]), max(1, int(GO2.handler_radius_m / res)),
                (128, 0, 128), -1)
     cv2.putText(img, f"{label}  t={t_s:4.1f}s", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    if world.pedestrians and not peds:
+        cv2.putText(img, "pedestrians not recorded", (4, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+                    cv2.LINE_AA)
     return img
 
 

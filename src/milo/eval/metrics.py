@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from milo.eval.scene import CLEARANCE_KINDS
+from milo.geometry import body_to_world
 from milo.nav.safety import Intervention
 from milo.sim.rewards import COLLISION_TERMS
 
@@ -51,10 +52,15 @@ class EpisodeTrace:
     """Safety filter interventions per step."""
     goal_reached: list[bool] = field(default_factory=list)
     """Per sample."""
+    pedestrians: list[np.ndarray] = field(default_factory=list)
+    """(P, 3) x, y, radius (0: absent) per sample, where the simulator had them, when recorded."""
 
     def add_sample(self, pose: np.ndarray, handler_xy: np.ndarray, clearance_m: np.ndarray,
-                   collisions: np.ndarray, on_walkable: np.ndarray, goal_reached: bool) -> None:
-        """Record the state after a reset or a step."""
+                   collisions: np.ndarray, on_walkable: np.ndarray, goal_reached: bool,
+                   pedestrians: np.ndarray | None = None) -> None:
+        """Record the state after a reset or a step (``pedestrians``: the simulator's (P, 3) rows)."""
+        if pedestrians is not None:
+            self.pedestrians.append(np.asarray(pedestrians, dtype=np.float64).reshape(-1, 3).copy())
         self.robot_pose.append(np.asarray(pose, dtype=np.float64).copy())
         self.handler_xy.append(np.asarray(handler_xy, dtype=np.float64).copy())
         self.clearance_m.append(np.asarray(clearance_m, dtype=np.float64).copy())
@@ -80,8 +86,7 @@ def jerk_rms(command: np.ndarray, yaw: np.ndarray, dt_s: float) -> float:
     """RMS of the translational jerk (m/s^3) of the executed command in the world frame."""
     if len(command) < 3:
         return 0.0
-    c, s = np.cos(yaw), np.sin(yaw)
-    v = np.stack([c * command[:, 0] - s * command[:, 1], s * command[:, 0] + c * command[:, 1]], axis=1)
+    v = body_to_world(np.column_stack([np.zeros((len(yaw), 2)), yaw]), command[:, :2])
     j = np.diff(v, n=2, axis=0) / dt_s**2
     return float(np.sqrt((j**2).sum(axis=1).mean()))
 

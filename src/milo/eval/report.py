@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from milo.eval.metrics import AGENTS, COLLISION_KINDS, FAILING_KINDS
+from milo.geometry import body_to_world
 from milo.world.model import World
 from milo.world.raster import rasterize
 from milo.world.scenario import SCENARIO_DIR, load_scenario
@@ -78,8 +79,7 @@ def draw_world(ax: object, world: World, t_max_s: float) -> None:
             ax.add_patch(mpatches.Circle(o.center, o.radius_m, color="#1a3cff"))
         else:
             lx, ly = o.size_m
-            c, s = np.cos(o.yaw_rad), np.sin(o.yaw_rad)
-            corner = np.array(o.center) - (c * lx / 2 - s * ly / 2, s * lx / 2 + c * ly / 2)
+            corner = body_to_world(np.array([*o.center, o.yaw_rad]), np.array([-lx / 2, -ly / 2]))
             ax.add_patch(mpatches.Rectangle(corner, lx, ly, angle=np.degrees(o.yaw_rad), color="#1a3cff"))
     for tr in world.pedestrians:
         keep = tr.times_s <= t_max_s

@@ -94,19 +94,6 @@ def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideD
                         end_at_goal=True, limits=cfg.actuator, **overrides)
 
 
-def _pedestrians_at(e: int, t_s: float, tracks: tuple[np.ndarray, ...]) -> np.ndarray:
-    """(P, 3) pedestrians of env ``e`` at ``t_s`` from the env's track arrays ``tracks`` (copied
-    before a step, since an autoreset overwrites them)."""
-    times, xy, lengths, radii = tracks
-    out = np.zeros((times.shape[1], 3))
-    for k in range(times.shape[1]):
-        m = lengths[e, k]
-        if m >= 2 and times[e, k, 0] <= t_s <= times[e, k, m - 1]:
-            out[k] = (np.interp(t_s, times[e, k, :m], xy[e, k, :m, 0]),
-                      np.interp(t_s, times[e, k, :m], xy[e, k, :m, 1]), radii[e, k])
-    return out
-
-
 def _record(trace: EpisodeTrace, end: str, speed_mps: float, cfg: EvalConfig) -> dict:
     record = {"status": "ok", "error": None, "end": end, "speed_mps": speed_mps, **episode_metrics(trace)}
     if cfg.keep_trajectories:
@@ -115,6 +102,7 @@ def _record(trace: EpisodeTrace, end: str, speed_mps: float, cfg: EvalConfig) ->
             "robot": np.round(np.array(trace.robot_pose), 3).tolist(),
             "handler": np.round(np.array(trace.handler_xy), 3).tolist(),
             "collisions": [[int(i), COLLISION_TERMS[k]] for i, k in np.argwhere(np.array(trace.collisions))],
+            "pedestrians": np.round(np.array(trace.pedestrians), 3).tolist(),
         }
     return record
 
@@ -183,7 +171,6 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
                 continue
             decisions[e] = safety.filter_verbose(twists[j], scenes[e].lidar_points(ctxs[j].pose, ctxs[j].peds))
             actions[e] = twist_to_action(decisions[e].command, env, e)
-        tracks = (env.ped_times.copy(), env.ped_xy.copy(), env.ped_len.copy(), env.ped_radius.copy())
         obs, _, terminated, truncated, info = env.step(actions)
         for e, decision in decisions.items():
             trace = traces[e]
@@ -191,8 +178,8 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
             trace.interventions.append(decision.interventions)
             goal = bool(info["goal_reached"][e])
             done = bool(terminated[e] or truncated[e])
-            peds = _pedestrians_at(e, float(info["t_s"][e]), tracks) if done else env.peds[e]
-            _sample(trace, scenes[e], info["pose"][e], info["handler_xy"][e], peds, info["collisions"][e], goal)
+            _sample(trace, scenes[e], info["pose"][e], info["handler_xy"][e], info["pedestrians"][e],
+                    info["collisions"][e], goal)
             if done:
                 end = "goal" if goal else "left_map" if info["left_map"][e] else "time_limit"
                 records[e] = _record(trace, end, float(speeds[e]), cfg)
@@ -208,7 +195,7 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
 def _sample(trace: EpisodeTrace, scene: SceneGeometry, pose: np.ndarray, handler: np.ndarray, peds: np.ndarray,
             collisions: np.ndarray, goal: bool) -> None:
     trace.add_sample(pose, handler, scene.clearances(pose, handler, peds), collisions,
-                     scene.on_walkable(np.stack([pose[:2], handler])), goal)
+                     scene.on_walkable(np.stack([pose[:2], handler])), goal, peds)
 
 
 def _failed(error: BaseException, **extra: object) -> dict:

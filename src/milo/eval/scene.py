@@ -58,11 +58,10 @@ def obstacle_distance(points_xy: np.ndarray, obstacles: np.ndarray) -> np.ndarra
     """(M, K) distances from world points to entity rows (kind, cx, cy, yaw, a, b); 0 inside."""
     if len(obstacles) == 0:
         return np.full((len(points_xy), 0), np.inf)
-    d = points_xy[:, None, :] - obstacles[None, :, 1:3]
-    c, s = np.cos(obstacles[:, 3]), np.sin(obstacles[:, 3])
-    lx, ly = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
+    local = world_to_body(obstacles[None, :, 1:4], points_xy[:, None, :])
+    lx, ly = local[..., 0], local[..., 1]
     box = np.hypot(np.maximum(np.abs(lx) - obstacles[:, 4], 0), np.maximum(np.abs(ly) - obstacles[:, 5], 0))
-    disc = np.maximum(np.hypot(d[..., 0], d[..., 1]) - obstacles[:, 4], 0)
+    disc = np.maximum(np.hypot(lx, ly) - obstacles[:, 4], 0)
     return np.where(obstacles[:, 0] == 1.0, disc, box)
 
 

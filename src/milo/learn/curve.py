@@ -81,8 +81,8 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
 def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ...] = VALIDATION_SEEDS,
              progress: bool = False) -> list[dict[str, Any]]:
     """Collision-free share and speed of every checkpoint on ``num_episodes`` validation episodes
-    per seed at the training resolution, per seed and pooled (``success_rate``): what a run's
-    checkpoint is chosen on, never the held-out episodes."""
+    per seed at the training resolution, per seed and pooled (``collision_free_rate``, also under its
+    old name ``success_rate``): what a run's checkpoint is chosen on, never the held-out episodes."""
     if HELDOUT_SEED in seeds:
         raise ValueError(f"validation seeds {seeds} include the held-out seed {HELDOUT_SEED}")
     rows = []
@@ -94,12 +94,14 @@ def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ..
             per_seed.append(evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed,
                                      obs_size_px=config.obs_size_px, viewport_m=config.viewport_m))
             bar.update(num_episodes)
+        pooled = float(np.mean([r.collision_free_rate for r in per_seed]))
         rows.append({"checkpoint": str(path), "wall_s": infos.get("wall_s"),
-                     "success_rate": float(np.mean([r.success_rate for r in per_seed])),
+                     "collision_free_rate": pooled, "success_rate": pooled,
                      "mean_forward_mps": float(np.mean([r.mean_forward_mps for r in per_seed])),
                      "episodes": num_episodes * len(seeds),
-                     "per_seed": {str(r.seed): {"success_rate": r.success_rate, "mean_forward_mps": r.mean_forward_mps}
-                                  for r in per_seed}})
+                     "per_seed": {str(r.seed): {"collision_free_rate": r.collision_free_rate,
+                                                "success_rate": r.collision_free_rate,
+                                                "mean_forward_mps": r.mean_forward_mps} for r in per_seed}})
     bar.close()
     return rows
 
@@ -115,7 +117,8 @@ def plot_quality_curve(rows: list[dict[str, Any]], history: list[dict[str, Any]]
 
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2))
     minutes = [r["wall_s"] / 60.0 for r in rows]
-    a0.plot(minutes, [r["success_rate"] for r in rows], "o-", label="held-out collision-free episodes")
+    a0.plot(minutes, [r.get("collision_free_rate", r["success_rate"]) for r in rows], "o-",
+            label="held-out collision-free episodes")
     a0.plot(minutes, [r["mean_forward_mps"] for r in rows], "s-", label="held-out mean forward speed [m/s]")
     colours = {"wall": "tab:red", "obst": "tab:green", "ped": "tab:purple"}
     for name in (COLLISION_TERMS[k] for k in SERIOUS_COLLISIONS):

@@ -44,8 +44,9 @@ class EvalResult:
     """Episode-level figures of one evaluation."""
 
     episodes: int
-    success_rate: float
-    """Share of episodes with no wall, obstacle or pedestrian collision of robot or handler."""
+    collision_free_rate: float
+    """Share of episodes with no wall, obstacle or pedestrian collision of robot or handler (the
+    held-out quality; ``milo eval``'s ``success_rate`` also asks for the goal, on scenarios)."""
     success_incl_handler_offroad_rate: float
     """Stricter: also no handler off-road step."""
     collision_rates: dict[str, float]
@@ -60,12 +61,18 @@ class EvalResult:
     pedestrians_give_way: bool = True
     failed_episodes: tuple[int, ...] = ()
     """Indices, in the fixed episode order, of the episodes with a wall, obstacle or pedestrian
-    collision (those ``success_rate`` counts against): the same index is the same world for every
+    collision (those ``collision_free_rate`` counts against): the same index is the same world for every
     actor evaluated with this seed and ``num_envs``, so two controllers can be compared episode by
     episode (which failures they share)."""
 
+    @property
+    def success_rate(self) -> float:
+        """The old name of ``collision_free_rate``, kept while the docs and callers move."""
+        return self.collision_free_rate
+
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields, and ``success_rate`` under its old name."""
+        return {**asdict(self), "success_rate": self.collision_free_rate}
 
 
 def evaluate(
@@ -110,7 +117,7 @@ def evaluate(
     total_steps = steps_f.sum()
     return EvalResult(
         episodes=num_episodes,
-        success_rate=float(1.0 - serious.mean()),
+        collision_free_rate=float(1.0 - serious.mean()),
         success_incl_handler_offroad_rate=float(1.0 - (serious | handler_off).mean()),
         collision_rates={n: float(hit_f[:, j].mean()) for j, n in enumerate(COLLISION_TERMS)},
         collision_step_rates={n: float(cs_f[:, j].sum() / total_steps) for j, n in enumerate(COLLISION_TERMS)},

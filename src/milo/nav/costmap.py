@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from milo.geometry import body_to_world, world_to_body
+from milo.geometry import bezier, body_to_world, world_to_body
 from milo.spec import BEV_SIZE_PX, body_to_pixel, pixel_to_body
 
 CANDIDATES: tuple[str, ...] = ("extreme_left", "left", "straight", "right", "extreme_right")
@@ -125,7 +125,6 @@ class CostmapDecision:
 
 def candidate_curves(cfg: CostmapConfig) -> np.ndarray:
     """(5, S, 2) body-frame points of the cubic Bezier candidates, each leaving the robot straight ahead."""
-    t = np.linspace(0.0, 1.0, cfg.samples)[:, None]
     out = []
     for theta in cfg.chord_angles_rad:
         end = cfg.chord_m * np.array([math.cos(theta), math.sin(theta)])
@@ -134,7 +133,7 @@ def candidate_curves(cfg: CostmapConfig) -> np.ndarray:
         arm = cfg.chord_m / 3.0 if theta == 0 else \
             4.0 / 3.0 * math.tan(turn / 4.0) * cfg.chord_m / (2.0 * math.sin(theta))
         p = np.array([[0.0, 0.0], [arm, 0.0], end - arm * np.array([math.cos(turn), math.sin(turn)]), end])
-        out.append((1 - t) ** 3 * p[0] + 3 * (1 - t) ** 2 * t * p[1] + 3 * (1 - t) * t**2 * p[2] + t**3 * p[3])
+        out.append(bezier(p, cfg.samples))
     return np.stack(out)
 
 

@@ -6,9 +6,10 @@ is connected to the seed through pixels that have the seed's colour (robust stat
 tolerance in lightness than in hue, for shadows, sun and snow glare) and do not lie on an edge
 stronger than the seed's own texture: kerbs, the feet of walls and the borders of snow banks stop
 the growth even where both sides have the same grey, while gravel or tiled ground, whose seed is
-itself full of edges, raises the barrier. The growth runs at a working resolution of about 360 px
-across (the size of the Go2 camera's frames in the paper's figure), so the thresholds mean the same
-on every camera; the border is then refined at full resolution by colour.
+itself full of edges, raises the barrier; highlights and reflections on a polished floor, brighter
+than the seed with its hue, cross it. The growth runs at a working resolution of about 360 px across
+(the size of the Go2 camera's frames in the paper's figure), so the thresholds mean the same on
+every camera; the border is then refined at full resolution by colour.
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ class GroundSeedConfig:
     """...unless the seed's own texture is rougher: then the barrier is this factor times the seed's..."""
     edge_seed_quantile: float = 75.0
     """...gradient percentile."""
+    highlight_l: float = 10.0
+    """Pixels of the seed's colour more than this brighter than its median cross edges: a specular highlight or a
+    reflection on a polished or wet floor is brighter with the same hue; the lightness tolerance still bounds
+    them (snow beside asphalt is far brighter)."""
     close_px: int = 5
     """Morphological closing of the grown region."""
     max_hole_fraction: float = 0.01
@@ -85,7 +90,8 @@ class GroundSeedSegmenter:
         gradient = _gradient(lab)
         barrier = max(cfg.edge_min_lab_per_px, cfg.edge_seed_factor * np.percentile(gradient[seed],
                                                                                     cfg.edge_seed_quantile))
-        grow = _similar(lab, centre, tolerance) & (gradient < barrier)
+        similar = _similar(lab, centre, tolerance)
+        grow = similar & ((gradient < barrier) | (lab[..., 0] > centre[0] + cfg.highlight_l))
         region = _seeded(grow, seed)
         region = _fill_holes(_close(region, cfg.close_px), cfg.max_hole_fraction)
         if region[:max(1, int(cfg.top_band_fraction * h))].mean() > cfg.wall_cover_fraction:

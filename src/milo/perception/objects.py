@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from numba import njit
 
+from milo.geometry import world_to_body
 from milo.perception.voxel import Occupancy
 from milo.world.raster import MAP_RES_M, WALL_THICKNESS_M
 
@@ -133,9 +134,8 @@ def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
 
 
 def _rect_residual(xy: np.ndarray, centre: np.ndarray, yaw: float, a: float, b: float) -> float:
-    c, s = math.cos(yaw), math.sin(yaw)
-    d = xy - centre
-    lx, ly = np.abs(c * d[:, 0] + s * d[:, 1]), np.abs(-s * d[:, 0] + c * d[:, 1])
+    local = np.abs(world_to_body(np.array([centre[0], centre[1], yaw]), xy))
+    lx, ly = local[:, 0], local[:, 1]
     return float(np.minimum(np.abs(lx - a), np.abs(ly - b)).mean())
 
 

@@ -52,6 +52,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from milo.geometry import body_to_world, world_to_body
 from milo.perception.types import CameraFrame, DpadPress, HandleReading, LidarScan, Odometry
 from milo.rates import RATES
 from milo.robot.base import BackendError, BackendHealth, Clock, RealClock, RobotBackend
@@ -518,9 +519,8 @@ class Go2Backend(RobotBackend):
         dt = t1 - t0
         if dt < 1e-3:
             return 0.0, 0.0, 0.0
-        c, s = math.cos(yaw1), math.sin(yaw1)
-        dx, dy = (x1 - x0) / dt, (y1 - y0) / dt
-        return c * dx + s * dy, -s * dx + c * dy, math.remainder(yaw1 - yaw0, 2 * math.pi) / dt
+        vx, vy = world_to_body(np.array([0.0, 0.0, yaw1]), np.array([x1 - x0, y1 - y0]) / dt)
+        return float(vx), float(vy), math.remainder(yaw1 - yaw0, 2 * math.pi) / dt
 
     def _on_lidar(self, message: dict[str, Any]) -> None:
         w0, c0 = time.perf_counter(), time.thread_time()
@@ -536,8 +536,8 @@ class Go2Backend(RobotBackend):
             return
         _, x, y, yaw = self._poses[-1]
         mx, my, mz = self.config.lidar_mount_m
-        c, s = math.cos(yaw), math.sin(yaw)
-        origin = (x + c * mx - s * my, y + s * mx + c * my, mz)
+        ox, oy = body_to_world(np.array([x, y, yaw]), np.array([mx, my]))
+        origin = (float(ox), float(oy), mz)
         self.values.put("lidar", LidarScan(points_odom_m=points, point_dt_s=np.zeros(len(points), np.float32),
                                            stamp_s=self._lidar_stamps.map(robot_s, now), sensor_origin_m=origin))
         self.counts["lidar"] += 1

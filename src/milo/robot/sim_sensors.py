@@ -23,11 +23,17 @@ import math
 import statistics
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numba import njit, prange
 
-from milo.geometry import GO2, RobotGeometry, body_to_world, handle_to_handler_body, integrate_twist
+from milo.geometry import (
+    GO2,
+    RobotGeometry,
+    body_to_world,
+    distance_to_occupied_px,
+    handle_to_handler_body,
+    integrate_twist,
+)
 from milo.perception.camera import PinholeCamera
 from milo.perception.types import CameraFrame, HandleReading, LidarScan
 from milo.spec import Label
@@ -378,12 +384,10 @@ def _normal_quantiles() -> np.ndarray:
 
 
 def _body_to_world3(pose: np.ndarray, p_body: np.ndarray) -> np.ndarray:
-    pose = np.asarray(pose)
-    c = np.cos(pose[..., 2])
-    s = np.sin(pose[..., 2])
-    x = pose[..., 0] + c * p_body[..., 0] - s * p_body[..., 1]
-    y = pose[..., 1] + s * p_body[..., 0] + c * p_body[..., 1]
-    return np.stack([x, y, p_body[..., 2]], axis=-1)
+    """Body-frame 3-D points -> world frame (``body_to_world`` on x, y; z kept)."""
+    p = np.atleast_2d(np.asarray(p_body, dtype=np.float64))
+    world = np.concatenate([body_to_world(np.atleast_2d(pose), p[..., :2]), p[..., 2:]], axis=-1)
+    return world.reshape(np.shape(p_body))
 
 
 def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -512,8 +516,7 @@ class SimSensors:
         """Column directions (ux, uy), first-wall distances and primitive lists (``trace_columns``)."""
         r = self.raster
         if self._wall_dist is None:
-            free = (r.labels != Label.WALL).astype(np.uint8)
-            self._wall_dist = cv2.distanceTransform(free, cv2.DIST_L2, 5).astype(np.float64) * r.res_m
+            self._wall_dist = distance_to_occupied_px(r.labels == Label.WALL).astype(np.float64) * r.res_m
         m = len(az)
         ux, uy = np.cos(az), np.sin(az)
         rwall = np.empty(m)

@@ -45,6 +45,7 @@ from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewpo
 from milo.world.model import Obstacle, PedestrianTrack, World
 from milo.world.raster import MAP_RES_M, draw_paths, rasterize
 from milo.world.scenario import check_world, load_scenario
+from milo.world.tracks import track_positions
 
 ACTION_DIM = 3
 
@@ -172,35 +173,6 @@ def _check_number(name: str, value: object, lo: float, hi: float) -> float:
     if not ok:
         raise ValueError(f"{name}: expected a number within [{lo:g}, {hi:g}], got {value!r}")
     return float(value)  # type: ignore[arg-type]
-
-
-@njit(cache=True)
-def _pedestrian_positions(t_s, times, xy, lengths, radii, lateral, out, heading):
-    """Interpolate padded piecewise-linear tracks at per-env times into (N, P, 3) x, y, r,
-    shifted by ``lateral`` (N, P) metres to the left of the walking direction; the unit walking
-    direction goes to ``heading`` (N, P, 2)."""
-    n, p = lengths.shape
-    for e in range(n):
-        t = t_s[e]
-        for k in range(p):
-            m = lengths[e, k]
-            out[e, k, 2] = 0.0
-            if m < 2 or t < times[e, k, 0] or t > times[e, k, m - 1]:
-                continue
-            j = 1
-            while j < m - 1 and times[e, k, j] < t:
-                j += 1
-            t0, t1 = times[e, k, j - 1], times[e, k, j]
-            a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
-            dx = xy[e, k, j, 0] - xy[e, k, j - 1, 0]
-            dy = xy[e, k, j, 1] - xy[e, k, j - 1, 1]
-            norm = math.hypot(dx, dy)
-            ux, uy = (dx / norm, dy / norm) if norm > 1e-9 else (1.0, 0.0)
-            heading[e, k, 0] = ux
-            heading[e, k, 1] = uy
-            out[e, k, 0] = xy[e, k, j - 1, 0] + a * dx - lateral[e, k] * uy
-            out[e, k, 1] = xy[e, k, j - 1, 1] + a * dy + lateral[e, k] * ux
-            out[e, k, 2] = radii[e, k]
 
 
 @njit(cache=True)
@@ -410,8 +382,8 @@ class BatchedGuideDogEnv:
         handler = np.array([[*body_to_world(self.poses[e], self.handler_body[e]),
                              self.cfg.geometry.handler_radius_m + grow]])
         peds = np.zeros_like(self.peds[s])
-        _pedestrian_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s],
-                              self.ped_lateral[s], peds, np.zeros_like(self.ped_heading[s]))
+        track_positions(self.t_s[s], self.ped_times[s], self.ped_xy[s], self.ped_len[s], self.ped_radius[s],
+                        self.ped_lateral[s], peds, np.zeros_like(self.ped_heading[s]))
         flags = np.zeros((1, 8), dtype=np.uint8)
         patch_px = int(math.ceil(2.0 * (0.5 * math.hypot(hx, hy) + math.hypot(*self._half) + grow + 0.1)
                                  / self.cfg.reward_patch_res_m))
@@ -484,18 +456,16 @@ class BatchedGuideDogEnv:
 
     def _handlers_at(self, poses: np.ndarray, handler_body: np.ndarray) -> np.ndarray:
         """(M, 3) handler circles (x, y, r) for robot poses (M, 3) and handle offsets (M, 2)."""
-        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        hx, hy = handler_body[:, 0], handler_body[:, 1]
-        return np.stack([poses[:, 0] + c * hx - s * hy, poses[:, 1] + s * hx + c * hy,
-                         np.full(len(poses), self.cfg.geometry.handler_radius_m)], axis=1)
+        radius = np.full(len(poses), self.cfg.geometry.handler_radius_m)
+        return np.column_stack([body_to_world(poses, handler_body), radius])
 
     def _update_agents(self) -> None:
         self.handlers[:] = self._handlers_at(self.poses, self.handler_body)
         self._update_pedestrians()
 
     def _update_pedestrians(self) -> None:
-        _pedestrian_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.ped_lateral,
-                              self.peds, self.ped_heading)
+        track_positions(self.t_s, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius, self.ped_lateral,
+                        self.peds, self.ped_heading)
 
     def _give_way(self) -> None:
         """Pedestrians with ``gives_way`` step aside for robot and handler (``PedestrianAvoidance``),
@@ -570,8 +540,8 @@ class BatchedGuideDogEnv:
         placed = np.zeros((n, len(times), *self.peds.shape[1:]))
         heading = np.zeros_like(self.ped_heading)
         for j, dt in enumerate(times):
-            _pedestrian_positions(self.t_s + dt, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius,
-                                  self.ped_lateral, placed[:, j], heading)
+            track_positions(self.t_s + dt, self.ped_times, self.ped_xy, self.ped_len, self.ped_radius,
+                            self.ped_lateral, placed[:, j], heading)
         peds = placed[:, which]
         collisions = np.zeros((n * k, 8), dtype=np.uint8)
         occupancy = np.zeros((n * k, 2))
@@ -627,10 +597,8 @@ class BatchedGuideDogEnv:
         ahead = np.asarray(forward_mps, dtype=np.float64)[:, None, None] * h[None, :, None]
         left = np.broadcast_to(lat[None, None, :], ahead.shape[:2] + lat.shape)
         yaw = self.poses[:, 2, None, None]
-        c, s = np.cos(yaw), np.sin(yaw)
-        poses = np.stack([self.poses[:, 0, None, None] + ahead * c - left * s,
-                          self.poses[:, 1, None, None] + ahead * s + left * c,
-                          np.broadcast_to(yaw, left.shape)], axis=-1)
+        xy = body_to_world(self.poses[:, None, None, :], np.stack(np.broadcast_arrays(ahead, left), axis=-1))
+        poses = np.concatenate([xy, np.broadcast_to(yaw, left.shape)[..., None]], axis=-1)
         flags, _ = self.probe_contacts(poses.reshape(self.num_envs, -1, 3), np.repeat(h, len(lat)))
         return flags[..., list(SERIOUS_COLLISIONS)].any(axis=-1).reshape(self.num_envs, len(h), len(lat))
 
@@ -673,6 +641,7 @@ class BatchedGuideDogEnv:
             "crashed": crashed,
             "pose": self.poses.copy(),
             "handler_xy": self.handlers[:, :2].copy(),
+            "pedestrians": self.peds.copy(),
             "t_s": self.t_s.copy(),
             "twist": twist,
         }

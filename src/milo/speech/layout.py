@@ -20,6 +20,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from milo.geometry import body_to_world
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, Label, body_to_pixel
 
 LayoutKind = Literal["junction", "bend", "dead_end", "narrowing"]
@@ -126,8 +127,8 @@ class LayoutReader:
         if labels.shape != (BEV_SIZE_PX, BEV_SIZE_PX):
             raise ValueError(f"BEV labels: expected ({BEV_SIZE_PX}, {BEV_SIZE_PX}), got {labels.shape}")
         x, y = np.meshgrid(self.xs, self.ys, indexing="ij")
-        c, s = math.cos(delta_rad), math.sin(delta_rad)
-        row, col = body_to_pixel(c * x - s * y, s * x + c * y, self.viewport_m, labels.shape[0])
+        body = body_to_world(np.array([0.0, 0.0, delta_rad]), np.stack([x, y], axis=-1))
+        row, col = body_to_pixel(body[..., 0], body[..., 1], self.viewport_m, labels.shape[0])
         r, k = np.floor(row).astype(np.int64), np.floor(col).astype(np.int64)
         inside = (r >= 0) & (r < labels.shape[0]) & (k >= 0) & (k < labels.shape[1])
         out = np.full(x.shape, 255, dtype=np.uint8)

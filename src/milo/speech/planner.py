@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from milo.geometry import world_to_body
 from milo.speech.layout import Layout, LayoutConfig, LayoutReader, corridor_heading
 from milo.speech.phrasing import Message, acknowledge, clock_hour, say_distance, say_options, travel_heading
 from milo.speech.scene import ObstacleFilter, PedestrianTracker, SceneConfig, Seen
@@ -191,9 +192,7 @@ class SpeechPlanner:
             axis += self._layout.axis_correction(labels, float(pose[2]), heading)
         walls_travel = None
         if walls is not None and len(walls):
-            c, s = math.cos(axis), math.sin(axis)
-            d = np.asarray(walls)[:, :2] - pose[:2]
-            walls_travel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+            walls_travel = world_to_body(np.array([pose[0], pose[1], axis]), np.asarray(walls)[:, :2])
         layout = self._layout.read(labels, float(pose[2]), axis, walls_travel)
         seen, n = self._layout_streak
         self._layout_streak = (layout.kind, n + 1 if layout.kind == seen else 1)

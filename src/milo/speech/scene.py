@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from milo.geometry import body_to_world
+from milo.geometry import body_to_world, world_to_body
 from milo.perception.handle import HandlerEstimate
 from milo.perception.objects import ObjectEstimate, PedestrianEstimate
 
@@ -99,9 +99,7 @@ class Seen:
 
 def place(xy_m: np.ndarray, robot_xy_m: np.ndarray, heading_rad: float) -> tuple[float, float, float, float]:
     """(distance, bearing, x, y) of ``xy_m`` from the robot in the travel frame."""
-    d = np.asarray(xy_m, dtype=np.float64) - robot_xy_m
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    x, y = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+    x, y = (float(v) for v in world_to_body(np.array([*robot_xy_m[:2], heading_rad]), np.asarray(xy_m)))
     return math.hypot(x, y), math.atan2(y, x), x, y
 
 

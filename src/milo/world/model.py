@@ -12,6 +12,9 @@ from typing import Literal
 
 import numpy as np
 
+from milo.geometry import bezier  # the curve's home; still importable from here
+from milo.world.tracks import track_positions
+
 PathKind = Literal["bezier", "polyline"]
 WallSides = Literal["none", "left", "right", "both"]
 HandlerSide = Literal["left", "right"]
@@ -19,16 +22,6 @@ DpadButton = Literal["center", "up", "down", "left", "right"]
 
 PATH_SAMPLE_STEP_M = 0.1
 """Spacing of the sampled centre line of a path."""
-
-
-def bezier(points: np.ndarray, n: int) -> np.ndarray:
-    """``n`` samples of the Bezier curve with control ``points`` (K, 2), any degree."""
-    p = np.asarray(points, dtype=np.float64)
-    k = len(p) - 1
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    coeff = np.array([math.comb(k, i) for i in range(k + 1)], dtype=np.float64)
-    basis = coeff * t ** np.arange(k + 1) * (1.0 - t) ** (k - np.arange(k + 1))
-    return basis @ p
 
 
 def resample_polyline(points: np.ndarray, step_m: float) -> np.ndarray:
@@ -103,11 +96,14 @@ class PedestrianTrack:
     """Steps aside for the robot and its handler (``milo.sim.env.PedestrianAvoidance``) instead of
     walking the track blind; generated pedestrians do, scenario files choose per pedestrian."""
 
-    def position(self, t_s: float) -> np.ndarray | None:
-        """Position at ``t_s``, or ``None`` when the pedestrian is not present."""
-        if t_s < self.times_s[0] or t_s > self.times_s[-1]:
-            return None
-        return np.array([np.interp(t_s, self.times_s, self.xy[:, 0]), np.interp(t_s, self.times_s, self.xy[:, 1])])
+    def position(self, t_s: float, lateral_m: float = 0.0) -> np.ndarray | None:
+        """Position at ``t_s`` (shifted ``lateral_m`` to the left of the walking direction), or
+        ``None`` when the pedestrian is not present; the simulator's own ``track_positions``."""
+        out = np.zeros((1, 1, 3))
+        track_positions(np.array([float(t_s)]), self.times_s[None, None].astype(np.float64),
+                        self.xy[None, None].astype(np.float64), np.array([[len(self.times_s)]]),
+                        np.ones((1, 1)), np.array([[float(lateral_m)]]), out, np.zeros((1, 1, 2)))
+        return None if out[0, 0, 2] == 0.0 else out[0, 0, :2].copy()
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 from pathlib import Path as FsPath
 
 import numpy as np
 
+from milo.geometry import body_to_world
 from milo.world.model import PedestrianTrack
 
 ETH_FRAME_STEP = 10
@@ -56,8 +56,7 @@ def load_track(
     rows = rows[np.argsort(rows[:, 0], kind="stable")]
     times = (rows[:, 0] - rows[0, 0]) / ETH_FRAME_STEP * ETH_SAMPLE_PERIOD_S + start_s
     xy = rows[:, 3:5] - rows[0, 3:5]
-    c, s = math.cos(rotate_rad), math.sin(rotate_rad)
-    xy = xy @ np.array([[c, s], [-s, c]]) + np.asarray(offset_xy_m, dtype=np.float64)
+    xy = body_to_world(np.array([0.0, 0.0, rotate_rad]), xy) + np.asarray(offset_xy_m, dtype=np.float64)
     keep = np.concatenate([[True], np.diff(times) > 0])
     return PedestrianTrack(times_s=times[keep], xy=xy[keep], radius_m=radius_m)
 
