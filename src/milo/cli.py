@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, str] = {
     "guide": "milo.runtime.cli",
     "calibrate": "milo.calibrate",
     "doctor": "milo.doctor",
+    "sweep": "milo.scale.cli",
 }
 """Subcommand name -> module defining ``register(subparsers)``; the module's parser sets
 ``func`` (called with the parsed arguments, returning an exit code)."""

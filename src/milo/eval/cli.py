@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from milo.scale.executor import Executor
     from milo.world.model import World
 
 POLICY_SPEEDS_MPS: tuple[float, ...] = (0.6, 0.9, 1.2)
@@ -59,6 +60,8 @@ def _walking_speed(text: str) -> float:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from milo.scale.executor import add_flags
+
     p = subparsers.add_parser("eval", help="evaluate controllers on scenarios (metrics JSON, comparison report)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", default=None, help="policy | costmap")
@@ -79,6 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_REPORT_DIR,
                    help="report folder (with --compare; default %(default)s, untracked)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_flags(p, "episode batches")
     p.set_defaults(func=run)
 
 
@@ -99,7 +103,8 @@ def _scenarios(args: argparse.Namespace) -> list[tuple[str, World, str]]:
     return out
 
 
-def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, speed: float | None) -> dict:
+def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, speed: float | None,
+             executor: Executor) -> dict:
     from milo.eval.controllers import PolicyController, make_controller
     from milo.eval.runner import EvalConfig, run_eval
 
@@ -111,7 +116,7 @@ def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, sp
     meta = {"policy": None if args.policy is None or controller_name != "policy" else str(args.policy),
             "scenario_files": {name: src for name, _, src in scenarios}}
     return run_eval(controller, [(n, w) for n, w, _ in scenarios], cfg, generated=args.generated,
-                    progress=not args.no_progress, meta=meta)
+                    progress=not args.no_progress, meta=meta, executor=executor)
 
 
 def _print_summary(result: dict) -> None:
@@ -159,6 +164,7 @@ def load_result(path: Path) -> dict:
 def run(args: argparse.Namespace) -> int:
     from milo.eval.controllers import ControllerError
     from milo.nav.policy import PolicyFileError
+    from milo.scale.executor import ScaleError, make_executor
     from milo.world.scenario import ScenarioError
 
     if args.compare is not None and (args.controller is not None or args.json is not None or args.speed is not None):
@@ -177,19 +183,20 @@ def run(args: argparse.Namespace) -> int:
             print(write_report(results, args.out))
             return 0
         scenarios = _scenarios(args)
-        if args.compare is not None:
-            return _compare(args, scenarios)
-        if args.controller is None:
+        if args.compare is None and args.controller is None:
             print("milo eval: give --controller policy|costmap (or --compare)", file=sys.stderr)
             return 2
-        if not scenarios and not args.generated:
+        if args.compare is None and not scenarios and not args.generated:
             print("milo eval: nothing to run: give --scenarios and/or --generated K", file=sys.stderr)
             return 2
-        result = _run_one(args.controller, args, scenarios, args.speed)
+        with make_executor(args.workers, args.ray_address) as executor:
+            if args.compare is not None:
+                return _compare(args, scenarios, executor)
+            result = _run_one(args.controller, args, scenarios, args.speed, executor)
         if args.json is not None:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(result, indent=1))
-    except (ControllerError, PolicyFileError, ScenarioError, ResultFileError) as e:
+    except (ControllerError, PolicyFileError, ScenarioError, ResultFileError, ScaleError) as e:
         print(f"milo eval: {e}", file=sys.stderr)
         return 2
     except OSError as e:
@@ -212,7 +219,7 @@ def _failed_runs(results: list[dict]) -> int:
     return 1 if failed else 0
 
 
-def _compare(args: argparse.Namespace, scenarios: list) -> int:
+def _compare(args: argparse.Namespace, scenarios: list, executor: Executor) -> int:
     from milo.eval.report import write_report
 
     runs = [("costmap", COSTMAP_SPEED_MPS)]
@@ -221,7 +228,7 @@ def _compare(args: argparse.Namespace, scenarios: list) -> int:
     results = []
     args.out.mkdir(parents=True, exist_ok=True)
     for name, speed in runs:
-        result = _run_one(name, args, scenarios, speed)
+        result = _run_one(name, args, scenarios, speed, executor)
         (args.out / f"results_{name}_{speed:g}.json").write_text(json.dumps(result, separators=(",", ":")))
         _print_summary(result)
         results.append(result)

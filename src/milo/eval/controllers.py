@@ -9,6 +9,7 @@ judged behind the same filter and actuator.
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,12 +66,27 @@ class PolicyController:
         self.nav = PolicyNav(path)
         self.policy = self.nav.policy
         self.source = str(path)
+        self._file = Path(path).read_bytes()
+
+    def __reduce__(self) -> tuple[Callable[..., PolicyController], tuple[bytes, str]]:
+        """Pickled as the policy file's bytes (a TorchScript module does not pickle), so that a Ray
+        worker gets the same policy without reading the file from shared storage."""
+        return _policy_controller_from_bytes, (self._file, self.source)
 
     def reset(self, num_envs: int) -> None:
         self.nav.reset()
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
         return self.nav.twists(obs, np.array([c.speed_mps for c in ctxs]))
+
+
+def _policy_controller_from_bytes(data: bytes, source: str) -> PolicyController:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "policy.pt"
+        path.write_bytes(data)
+        controller = PolicyController(path)
+    controller.source = controller.nav.source = controller.policy.source = source
+    return controller
 
 
 class CostmapController:

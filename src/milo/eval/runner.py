@@ -18,12 +18,14 @@ trained with (``PolicyController``), so it commands exactly what it did in train
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +38,9 @@ from milo.rates import RATES
 from milo.sim.env import BatchedGuideDogEnv, make_vec_env
 from milo.sim.rewards import COLLISION_TERMS
 from milo.world.model import World
+
+if TYPE_CHECKING:
+    from milo.scale.executor import Executor, Shared
 
 EVAL_ACTUATOR = VelocityLimits(forward_action_scale_mps=0.9)
 """Training limits except the forward range, 0-1.8 m/s at 0.9 m/s, so the robot can stop."""
@@ -198,9 +203,12 @@ def _sample(trace: EpisodeTrace, scene: SceneGeometry, pose: np.ndarray, handler
                      scene.on_walkable(np.stack([pose[:2], handler])), goal, peds)
 
 
-def _failed(error: BaseException, **extra: object) -> dict:
-    return {"status": "error", "error": f"{type(error).__name__}: {error}", "success": False,
-            "goal_reached": False, **extra}
+def _failed(error: BaseException) -> dict:
+    return _failed_text(f"{type(error).__name__}: {error}")
+
+
+def _failed_text(error: str) -> dict:
+    return {"status": "error", "error": error, "success": False, "goal_reached": False}
 
 
 def _commit() -> str | None:
@@ -212,6 +220,33 @@ def _commit() -> str | None:
     return out.stdout.strip() or None
 
 
+@dataclass(frozen=True, kw_only=True)
+class BatchJob:
+    """One batch of one scenario's episodes: the unit an evaluation runs, in this process or as a
+    Ray task, through ``run_job`` either way."""
+
+    world: World | None
+    """The scenario; None = generated worlds."""
+    first: int
+    """Index of the batch's first episode among its scenario's."""
+    size: int
+    cfg: EvalConfig
+    """The run's configuration with the batch's seed."""
+    controller: Shared[Controller]
+
+
+def run_job(job: BatchJob, on_done: Callable[[], object] | None = None) -> list[dict]:
+    """The records of a batch's episodes (``on_done`` called as each ends); a world the simulator
+    refuses fails its episodes, not the run."""
+    safety = SafetyFilter(job.cfg.safety)
+    try:
+        env = _make_env(job.world, job.size, job.cfg)
+        records = run_batch(job.controller.get(), env, job.cfg, safety, on_done=on_done)
+    except Exception as e:  # recorded as the batch's failure
+        records = [_failed(e) for _ in range(job.size)]
+    return [{"episode": job.first + i, "batch_seed": job.cfg.seed, **r} for i, r in enumerate(records)]
+
+
 def run_eval(
     controller: Controller,
     scenarios: list[tuple[str, World]],
@@ -219,32 +254,43 @@ def run_eval(
     generated: int = 0,
     progress: bool = True,
     meta: dict | None = None,
+    executor: Executor | None = None,
 ) -> dict:
     """Run every scenario ``cfg.episodes`` times and ``generated`` generated episodes; the result
-    dict (JSON-ready) holds per-episode records, per-scenario summaries and the overall summary."""
+    dict (JSON-ready) holds per-episode records, per-scenario summaries and the overall summary.
+    The batches run on ``executor`` (default: this process); the records do not depend on which.
+    A batch whose task fails (its Ray worker died twice) is recorded as failed episodes."""
     from tqdm import tqdm
 
-    jobs: list[tuple[str, World | None, int]] = [(n, w, cfg.episodes) for n, w in scenarios]
+    from milo.scale.executor import LocalExecutor, TaskFailure
+
+    executor = executor or LocalExecutor()
+    named: list[tuple[str, World | None, int]] = [(n, w, cfg.episodes) for n, w in scenarios]
     if generated:
-        jobs.append((GENERATED, None, generated))
-    safety = SafetyFilter(cfg.safety)
-    results: dict[str, dict] = {}
-    bar = tqdm(total=sum(j[2] for j in jobs), desc=f"eval {controller.name}", unit="ep", disable=not progress)
-    for name, world, count in jobs:
-        key = name if name not in results else f"{name}#{len(results)}"
-        episodes: list[dict] = []
+        named.append((GENERATED, None, generated))
+    shared = executor.share(controller)
+    keys: list[str] = []
+    jobs: list[BatchJob] = []
+    for name, world, count in named:
+        key = name if name not in keys else f"{name}#{len(set(keys))}"
         for first in range(0, count, cfg.max_batch):
-            size = min(cfg.max_batch, count - first)
-            batch_cfg = dataclasses.replace(cfg, seed=cfg.seed + first)
-            try:
-                env = _make_env(world, size, batch_cfg)
-                records = run_batch(controller, env, batch_cfg, safety, on_done=lambda: bar.update(1))
-            except Exception as e:  # a world the simulator refuses fails its episodes, not the run
-                records = [_failed(e) for _ in range(size)]
-                bar.update(size)
-            episodes += [{"episode": first + i, "batch_seed": batch_cfg.seed, **r} for i, r in enumerate(records)]
-        results[key] = {"summary": summarize(episodes), "episodes": episodes}
+            jobs.append(BatchJob(world=world, first=first, size=min(cfg.max_batch, count - first),
+                                 cfg=dataclasses.replace(cfg, seed=cfg.seed + first), controller=shared))
+            keys.append(key)
+    bar = tqdm(total=sum(j.size for j in jobs), desc=f"eval {controller.name}", unit="ep", disable=not progress)
+    if isinstance(executor, LocalExecutor):  # episode by episode; a remote batch reports when it ends
+        outputs = executor.map(functools.partial(run_job, on_done=lambda: bar.update(1)), jobs)
+    else:
+        outputs = executor.map(run_job, jobs, on_result=lambda i, _: bar.update(jobs[i].size))
     bar.close()
+    results: dict[str, dict] = {}
+    for key, job, out in zip(keys, jobs, outputs, strict=True):
+        if isinstance(out, TaskFailure):
+            out = [{"episode": job.first + i, "batch_seed": job.cfg.seed, **_failed_text(out.error)}
+                   for i in range(job.size)]
+        results.setdefault(key, {"episodes": []})["episodes"] += out
+    for r in results.values():
+        r["summary"] = summarize(r["episodes"])
     everything = [e for r in results.values() for e in r["episodes"]]
     return {
         "schema": SCHEMA,
@@ -256,8 +302,10 @@ def run_eval(
         "generated": generated,
         "seed": cfg.seed,
         "config": {"safety": dataclasses.asdict(cfg.safety), "actuator": dataclasses.asdict(cfg.actuator),
-                   "lidar": dataclasses.asdict(cfg.lidar), "max_steps": cfg.max_steps},
+                   "lidar": dataclasses.asdict(cfg.lidar), "max_steps": cfg.max_steps,
+                   "handler_model": cfg.handler_model},
+        **executor.describe(),
         **(meta or {}),
-        "scenarios": results,
+        "scenarios": {k: {"summary": r["summary"], "episodes": r["episodes"]} for k, r in results.items()},
         "overall": summarize(everything),
     }

@@ -137,6 +137,8 @@ def _ignored_flags(args: argparse.Namespace) -> str | None:
         return f"{_flag(imitation[0])} is for --imitate"
     if mpc and mode != "imitate" and str(args.eval_only) != "mpc":
         return f"{_flag(mpc[0])} is for --imitate or --eval-only mpc"
+    if (args.workers or args.ray_address) and mode not in ("validate", "eval_only"):
+        return f"{'--workers' if args.workers else '--ray-address'} is for --validate or --eval-only (they run on Ray)"
     config = sorted(given & {f.name for f in dataclasses.fields(TrainConfig)})
     if config and mode in NO_TRAINING_MODES:
         return f"{_flag(config[0])} has no effect with {_flag(mode)} (it trains nothing)"
@@ -153,6 +155,7 @@ def _run(args: argparse.Namespace) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from milo.learn.config import TrainConfig
     from milo.learn.train import CheckpointError, checkpoint_config, export_checkpoint, latest_checkpoint, train
+    from milo.scale.executor import ScaleError
 
     try:
         if args.export_only:
@@ -204,7 +207,7 @@ def _run(args: argparse.Namespace) -> int:
             summary["eval"] = ev
         print(json.dumps(summary, indent=2))
         return 0
-    except (CheckpointError, ValueError) as e:
+    except (CheckpointError, ValueError, ScaleError) as e:
         print(f"milo train: {e}", file=sys.stderr)
         return 2
     except OSError as e:
@@ -213,8 +216,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _eval_only(args: argparse.Namespace) -> int:
-    from milo.learn.evaluate import evaluate
-    from milo.nav.policy import load_policy
+    from milo.learn.jobs import EvalJob, PolicyFile, run_eval_job
+    from milo.scale.executor import TaskFailure, make_executor
 
     if str(args.eval_only) == "expert":
         from milo.learn.expert import PrivilegedExpert
@@ -225,22 +228,35 @@ def _eval_only(args: argparse.Namespace) -> int:
 
         policy = SimBevMPC(config=_imitation_config(args).mpc)
     else:
-        policy = load_policy(args.eval_only)
+        policy = PolicyFile(args.eval_only)
     n = args.eval_episodes or 500
-    out = {"policy": str(args.eval_only),
-           "give_way": evaluate(policy, num_episodes=n).to_dict(),
-           "blind_pedestrians": evaluate(policy, num_episodes=n, pedestrians_give_way=False).to_dict()}
+    with make_executor(args.workers, args.ray_address) as executor:
+        actor = executor.share(policy)
+        results = executor.map(run_eval_job, [EvalJob(actor=actor, options={"num_episodes": n}),
+                                              EvalJob(actor=actor, options={"num_episodes": n,
+                                                                            "pedestrians_give_way": False})])
+        out: dict[str, object] = {"policy": str(args.eval_only), **executor.describe()}
+    for name, result in zip(("give_way", "blind_pedestrians"), results, strict=True):
+        out[name] = {"error": result.error} if isinstance(result, TaskFailure) else result.to_dict()
     print(json.dumps(out, indent=2))
-    return 0
+    return 1 if any(isinstance(r, TaskFailure) for r in results) else 0
 
 
 def _validate(args: argparse.Namespace) -> int:
     from milo.learn.curve import validate
+    from milo.scale.executor import make_executor
 
-    rows = validate(args.validate, num_episodes=args.eval_episodes or 500, progress=not args.no_progress)
-    best = max(rows, key=lambda r: r["success_rate"])
-    print(json.dumps({"best": best["checkpoint"], "checkpoints": rows}, indent=1))
-    return 0
+    with make_executor(args.workers, args.ray_address) as executor:
+        rows = validate(args.validate, num_episodes=args.eval_episodes or 500, progress=not args.no_progress,
+                        executor=executor)
+        where = executor.describe()
+    done = [r for r in rows if "error" not in r]
+    if not done:
+        print(f"milo train: every checkpoint's validation failed (first: {rows[0]['error']})", file=sys.stderr)
+        return 1
+    best = max(done, key=lambda r: r["success_rate"])
+    print(json.dumps({"best": best["checkpoint"], **where, "checkpoints": rows}, indent=1))
+    return 0 if len(done) == len(rows) else 1
 
 
 def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
@@ -257,6 +273,8 @@ def _quality_curve(run_dir: Path, args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from milo.scale.executor import add_flags
+
     p = sub.add_parser("train", help="train the navigation policy with PPO (rsl-rl) on the BEV simulator",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run-dir", default="runs/milo_cnn",
@@ -286,6 +304,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     modes.add_argument("--pretrain-encoder", type=Path, default=None, metavar="OUT",
                        help="no training: pretrain the CNN to foretell contacts ahead and write OUT for --init-encoder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_flags(p, "evaluations of --validate and --eval-only")
     _add_config_flags(p)
     _add_imitation_flags(p)
     p.set_defaults(func=_run)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -21,6 +21,9 @@ from milo.learn.evaluate import HELDOUT_SEED, VALIDATION_SEEDS, evaluate
 from milo.learn.network import BevPolicy
 from milo.learn.train import CHECKPOINT_RE, checkpoint_config, checkpoints, policy_from_checkpoint
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
+
+if TYPE_CHECKING:
+    from milo.scale.executor import Executor
 
 
 class CoarseActor:
@@ -79,21 +82,36 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
 
 
 def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ...] = VALIDATION_SEEDS,
-             progress: bool = False) -> list[dict[str, Any]]:
+             progress: bool = False, executor: Executor | None = None) -> list[dict[str, Any]]:
     """Collision-free share and speed of every checkpoint on ``num_episodes`` validation episodes
     per seed at the training resolution, per seed and pooled (``collision_free_rate``, also under its
-    old name ``success_rate``): what a run's checkpoint is chosen on, never the held-out episodes."""
+    old name ``success_rate``): what a run's checkpoint is chosen on, never the held-out episodes.
+    Each checkpoint and seed is one job of ``executor`` (default: this process); a job that fails
+    leaves its checkpoint a row with its ``error``."""
     if HELDOUT_SEED in seeds:
         raise ValueError(f"validation seeds {seeds} include the held-out seed {HELDOUT_SEED}")
-    rows = []
-    bar = tqdm(total=len(paths) * len(seeds) * num_episodes, desc="validate", unit="ep", disable=not progress)
+    from milo.learn.jobs import EvalJob, run_eval_job
+    from milo.scale.executor import LocalExecutor, TaskFailure
+
+    executor = executor or LocalExecutor()
+    jobs, infos_of = [], []
     for path in paths:
         policy, config, infos = policy_from_checkpoint(path)
-        per_seed = []
-        for seed in seeds:
-            per_seed.append(evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed,
-                                     obs_size_px=config.obs_size_px, viewport_m=config.viewport_m))
-            bar.update(num_episodes)
+        infos_of.append(infos)
+        actor = executor.share(CoarseActor(policy))
+        jobs += [EvalJob(actor=actor, options={"num_episodes": num_episodes, "seed": seed,
+                                               "obs_size_px": config.obs_size_px, "viewport_m": config.viewport_m})
+                 for seed in seeds]
+    bar = tqdm(total=len(jobs) * num_episodes, desc="validate", unit="ep", disable=not progress)
+    results = executor.map(run_eval_job, jobs, on_result=lambda i, r: bar.update(num_episodes))
+    bar.close()
+    rows = []
+    for k, (path, infos) in enumerate(zip(paths, infos_of, strict=True)):
+        per_seed = results[k * len(seeds): (k + 1) * len(seeds)]
+        failed = next((r for r in per_seed if isinstance(r, TaskFailure)), None)
+        if failed is not None:  # its Ray worker died twice: no figure, and why
+            rows.append({"checkpoint": str(path), "wall_s": infos.get("wall_s"), "error": failed.error})
+            continue
         pooled = float(np.mean([r.collision_free_rate for r in per_seed]))
         rows.append({"checkpoint": str(path), "wall_s": infos.get("wall_s"),
                      "collision_free_rate": pooled, "success_rate": pooled,
@@ -102,7 +120,6 @@ def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ..
                      "per_seed": {str(r.seed): {"collision_free_rate": r.collision_free_rate,
                                                 "success_rate": r.collision_free_rate,
                                                 "mean_forward_mps": r.mean_forward_mps} for r in per_seed}})
-    bar.close()
     return rows
 
 
