@@ -126,3 +126,25 @@ def test_same_inputs_same_messages():
 
     first = run()
     assert first == run() and len(first) >= 4
+
+
+def test_a_cut_fault_message_is_not_said_again_once_cleared_and_never_holds_back_a_press():
+    planner = SpeechPlanner()
+    (fault,) = planner.on_transition(4.3, "fault", "lidar_stale: newest lidar message is 0.53 s old")
+    assert fault.text == "stopping: LiDAR lost"
+    planner.on_transition(5.0, "fault_cleared", "lidar_stale cleared")
+    (clear,) = planner.on_transition(5.0, "mode", "wait_resume: healthy again; press centre to walk")
+    assert clear.text == "all clear: press centre to walk"
+    (walking,) = planner.on_transition(7.0, "mode", "walking: resumed by the handler")
+    assert walking.text == "walking" and walking.t_s == 7.0, "the press is answered at once"
+    later = [u.text for t in np.arange(7.1, 15.0, 0.1) for u in planner.on_command(float(t), 0.9, 0.9)]
+    assert "stopping: LiDAR lost" not in later, "a cleared fault is not announced again"
+
+
+def test_a_fault_still_there_is_said_again_after_the_press_that_cut_it():
+    planner = SpeechPlanner()
+    planner.on_transition(1.0, "fault", "lidar_stale: x")
+    (ack,) = planner.on_transition(1.6, "ignored", "cannot resume: faults active")
+    assert ack.text == "cannot walk yet: LiDAR lost"
+    again = [u for t in np.arange(1.7, 8.0, 0.1) for u in planner.on_command(float(t), 0.0, 0.0)]
+    assert [u.text for u in again] == ["stopping: LiDAR lost"]

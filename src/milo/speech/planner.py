@@ -24,7 +24,15 @@ import numpy as np
 
 from milo.geometry import world_to_body
 from milo.speech.layout import Layout, LayoutConfig, LayoutReader, corridor_heading
-from milo.speech.phrasing import Message, acknowledge, clock_hour, say_distance, say_options, travel_heading
+from milo.speech.phrasing import (
+    Message,
+    acknowledge,
+    clock_hour,
+    say_distance,
+    say_fault,
+    say_options,
+    travel_heading,
+)
 from milo.speech.scene import ObstacleFilter, PedestrianTracker, SceneConfig, Seen
 from milo.speech.utterance import Priority, Utterance
 
@@ -259,20 +267,29 @@ class SpeechPlanner:
 
     def _flush(self, now_s: float) -> list[Utterance]:
         """Say what waits, highest priority first, as far as the voice model allows; faults waiting together
-        become one message."""
-        self._pending = [p for p in self._pending if now_s - p.since_s <= self.config.ack_max_wait_s]
+        become one message. A fault message said again (after an acknowledgement cut it) waits for silence
+        without holding back what comes after it, and is dropped once its faults have cleared."""
+        self._pending = [p for p in self._pending if now_s - p.since_s <= self.config.ack_max_wait_s
+                         and not (p.message.again and p.message.topic.removeprefix("fault:") not in self._faults)]
         out: list[Utterance] = []
         while self._pending:
             self._pending.sort(key=lambda p: (p.message.priority, p.since_s))
-            first = self._pending[0].message
-            taken = [self._pending[0]]
-            if first.topic.startswith("fault:"):
-                taken = [p for p in self._pending if p.message.topic.startswith("fault:")]
-                words = dict.fromkeys(p.message.text.removeprefix("stopping: ") for p in taken)
-                first = Message(text="stopping: " + ", ".join(words), kind="fault", priority=Priority.SAFETY,
-                                topic=first.topic, again=all(p.message.again for p in taken))
-            if not (now_s >= self._busy_until if first.again else self._may_say(first.priority, now_s)):
+            chosen = None
+            for head in self._pending:
+                first, taken = head.message, [head]
+                if first.topic.startswith("fault:"):
+                    taken = [p for p in self._pending if p.message.topic.startswith("fault:")]
+                    words = dict.fromkeys(p.message.text.removeprefix("stopping: ") for p in taken)
+                    first = Message(text="stopping: " + ", ".join(words), kind="fault", priority=Priority.SAFETY,
+                                    topic=first.topic, again=all(p.message.again for p in taken))
+                if now_s >= self._busy_until if first.again else self._may_say(first.priority, now_s):
+                    chosen = (first, taken)
+                    break
+                if not first.again:
+                    break  # a message said for the first time keeps its place: what comes after it waits
+            if chosen is None:
                 break
+            first, taken = chosen
             self._pending = [p for p in self._pending if all(p is not q for q in taken)]
             out.append(self._speak(first, now_s))
         return out
@@ -294,8 +311,12 @@ class SpeechPlanner:
         current = self._current
         if (current is not None and now_s < self._busy_until and current[0].priority == Priority.SAFETY
                 and message.priority == Priority.ACK and current[0].clock is None):
-            # an acknowledgement cut a fault message short: it comes again after
-            self._wait(dataclasses.replace(current[0], again=True), now_s)
+            # an acknowledgement cut a fault message short: it comes again after, if its faults are still there
+            active = [k for k in self._faults if say_fault(k) in current[0].text]
+            if active:
+                self._wait(dataclasses.replace(current[0], again=True, topic="fault:" + active[0],
+                                               text="stopping: " + ", ".join(dict.fromkeys(map(say_fault, active)))),
+                           now_s)
         self._current = (message, now_s)
         self._busy_until = now_s + len(message.text) / cfg.chars_per_s + cfg.gap_s
         self._busy_priority = message.priority
