@@ -74,6 +74,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=_walking_speed, default=None, metavar="MPS",
                    help="walking speed, 0.5-1.5 m/s (default: the scenario's)")
     p.add_argument("--seed", type=_whole(0), default=0)
+    p.add_argument("--handler", choices=("follow", "rigid"), default="follow",
+                   help="the simulated handler: follows the robot (default) or the paper's rigid one")
     p.add_argument("--max-steps", type=_whole(1), default=None, help="cap steps per episode (smoke tests)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results here")
     p.add_argument("--compare", nargs="*", type=Path, default=None, metavar="JSON",
@@ -112,7 +114,7 @@ def _run_one(controller_name: str, args: argparse.Namespace, scenarios: list, sp
     # the policy sees the viewport it was trained on; the costmap reads its own 8 m camera view
     viewport = controller.policy.metadata.viewport_m if isinstance(controller, PolicyController) else 4.0
     cfg = EvalConfig(episodes=args.episodes, seed=args.seed, speed_mps=speed, max_steps=args.max_steps,
-                     viewport_m=viewport)
+                     viewport_m=viewport, handler_model=args.handler)
     meta = {"policy": None if args.policy is None or controller_name != "policy" else str(args.policy),
             "scenario_files": {name: src for name, _, src in scenarios}}
     return run_eval(controller, [(n, w) for n, w, _ in scenarios], cfg, generated=args.generated,

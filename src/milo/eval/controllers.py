@@ -18,8 +18,9 @@ from typing import Protocol
 import numpy as np
 
 from milo.eval.scene import SceneGeometry
-from milo.nav.controller import PolicyNav
+from milo.nav.controller import PolicyNav, TurnRequest
 from milo.nav.costmap import CostmapConfig, CostmapPlanner, CostmapTracker
+from milo.nav.turns import GuidedView, JunctionGuideConfig
 from milo.sim import kernels
 from milo.spec import Label, metres_per_px
 
@@ -38,12 +39,19 @@ class StepContext:
     scene: SceneGeometry
     peds: np.ndarray
     """(P, 3) pedestrians x, y, radius (radius 0 = absent)."""
+    turn: TurnRequest = "none"
+    """The handler's pending turn (the runtime's D-pad state machine fed the scenario's ``dpad``)."""
 
 
 class Controller(Protocol):
-    """What the evaluation drives."""
+    """What the evaluation drives. After each ``command``, ``taken`` holds the episodes whose
+    controller took the pending turn and ``waiting`` those standing for the handler to choose, with
+    why (empty for a controller that cannot take turn requests, ``takes_turn_requests`` False)."""
 
     name: str
+    takes_turn_requests: bool
+    taken: set[int]
+    waiting: dict[int, str]
 
     def reset(self, num_envs: int) -> None:
         """Start ``num_envs`` new episodes, forgetting the previous ones."""
@@ -58,14 +66,20 @@ class ControllerError(ValueError):
 
 
 class PolicyController:
-    """A trained TorchScript policy, batched over the episodes: the onboard ``PolicyNav``'s scaling."""
+    """A trained TorchScript policy, batched over the episodes: the onboard ``PolicyNav``'s scaling
+    and, with ``turn_guide``, its junction guide per episode (``milo.nav.turns``)."""
 
     name = "policy"
 
-    def __init__(self, path: str | Path) -> None:
-        self.nav = PolicyNav(path)
+    def __init__(self, path: str | Path, *, turn_guide: bool = True) -> None:
+        self.nav = PolicyNav(path, turn_guide=False)
         self.policy = self.nav.policy
         self.source = str(path)
+        self.takes_turn_requests = turn_guide
+        self._guide_config = JunctionGuideConfig(viewport_m=self.policy.metadata.viewport_m)
+        self.views: list[GuidedView] = []
+        self.taken: set[int] = set()
+        self.waiting: dict[int, str] = {}
         self._file = Path(path).read_bytes()
 
     def __reduce__(self) -> tuple[Callable[..., PolicyController], tuple[bytes, str]]:
@@ -75,9 +89,25 @@ class PolicyController:
 
     def reset(self, num_envs: int) -> None:
         self.nav.reset()
+        self.views = [GuidedView(self._guide_config) for _ in range(num_envs)] if self.takes_turn_requests else []
+        self.taken, self.waiting = set(), {}
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
-        return self.nav.twists(obs, np.array([c.speed_mps for c in ctxs]))
+        self.taken, self.waiting = set(), {}
+        if not self.takes_turn_requests:
+            return self.nav.twists(obs, np.array([c.speed_mps for c in ctxs]))
+        guided = np.empty_like(obs)
+        for j, c in enumerate(ctxs):
+            guided[j], step = self.views[c.env].step(obs[j], float(c.pose[2]), c.turn)
+            if step.turn_taken:
+                self.taken.add(c.env)
+            if step.waiting:
+                self.waiting[c.env] = step.waiting
+        twists = self.nav.twists(guided, np.array([c.speed_mps for c in ctxs]))
+        for j, c in enumerate(ctxs):
+            if c.env in self.waiting:
+                twists[j] = 0.0
+        return twists
 
 
 def _policy_controller_from_bytes(data: bytes, source: str) -> PolicyController:
@@ -93,14 +123,18 @@ class CostmapController:
     """The paper's baseline on the true walkable ground inside its camera view, at the walking speed."""
 
     name = "costmap"
+    takes_turn_requests = True
 
     def __init__(self, config: CostmapConfig | None = None) -> None:
         self.config = config or CostmapConfig()
         self.trackers: list[CostmapTracker] = []
         self.planner = CostmapPlanner(self.config)
+        self.taken: set[int] = set()
+        self.waiting: dict[int, str] = {}
 
     def reset(self, num_envs: int) -> None:
         self.trackers = [CostmapTracker(self.config) for _ in range(num_envs)]
+        self.taken = set()
 
     def walkable_view(self, ctx: StepContext) -> np.ndarray:
         """(H, W) bool BEV of what the camera's segmentation would call walkable (unmasked by the FOV):
@@ -119,8 +153,10 @@ class CostmapController:
         return labels == Label.WALKABLE
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:
-        return np.stack([self.trackers[c.env].step(self.walkable_view(c) & self.planner.visible, c.pose, c.speed_mps)
-                         for c in ctxs])
+        twists = np.stack([self.trackers[c.env].step(self.walkable_view(c) & self.planner.visible, c.pose,
+                                                     c.speed_mps, c.turn) for c in ctxs])
+        self.taken = {c.env for c in ctxs if self.trackers[c.env].turn_taken}
+        return twists
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {

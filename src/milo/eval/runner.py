@@ -8,6 +8,12 @@ per env, so two controllers evaluated with the same seed and episode count meet 
 situations. An episode whose controller fails (a NaN command, an exception) is recorded as a
 failed episode with its error; the others run on and keep their results.
 
+The handler's commands: each episode feeds its scenario's ``dpad`` presses, at their times from the
+episode's start, through the runtime's ``DpadStateMachine`` (the one ``milo guide`` uses), so the
+controller gets the walking speed and pending turn the handler asked for, a pause stands the
+robot still, a controller that takes the turn clears the request and one that cannot take turn
+requests has it cancelled, as on the robot; the machine's transitions are in the episode record.
+
 The actuator: the simulator's training action space keeps the robot walking (forward speed
 0.4-1.4 m/s at 0.9 m/s), which would make the safety filter's stop unreachable. The evaluation
 runs the simulator with ``EVAL_ACTUATOR``, whose forward range is 0-1.8 m/s, and converts each
@@ -35,6 +41,7 @@ from milo.eval.scene import LidarConfig, SceneGeometry
 from milo.geometry import VelocityLimits
 from milo.nav.safety import SafetyConfig, SafetyFilter
 from milo.rates import RATES
+from milo.runtime.dpad import DpadStateMachine, Transition
 from milo.sim.env import BatchedGuideDogEnv, make_vec_env
 from milo.sim.rewards import COLLISION_TERMS
 from milo.world.model import World
@@ -74,6 +81,9 @@ class EvalConfig:
     """The onboard filter's defaults, except that its yaw look-ahead covers the simulator's step:
     the sim holds each command for one policy period (0.25 s), not one 10 Hz control period."""
     lidar: LidarConfig = field(default_factory=LidarConfig)
+    handler_model: str = "follow"
+    """The simulated handler (``SimConfig.handler_model``): ``follow`` (default) or the paper's ``rigid``
+    one, the handler the scenario suite's figures up to v10 were measured with."""
 
 
 def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv, index: int = 0) -> np.ndarray:
@@ -87,7 +97,9 @@ def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv, index: int = 0) 
 
 
 def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideDogEnv:
-    overrides: dict = {}
+    from milo.sim.env import handler_overrides
+
+    overrides: dict = handler_overrides(cfg.handler_model)
     if world is None:
         from milo.sim.generate import WorldGenConfig
 
@@ -99,8 +111,10 @@ def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideD
                         end_at_goal=True, limits=cfg.actuator, **overrides)
 
 
-def _record(trace: EpisodeTrace, end: str, speed_mps: float, cfg: EvalConfig) -> dict:
-    record = {"status": "ok", "error": None, "end": end, "speed_mps": speed_mps, **episode_metrics(trace)}
+def _record(trace: EpisodeTrace, end: str, speed_mps: float, cfg: EvalConfig,
+            transitions: list[Transition] | None = None) -> dict:
+    record = {"status": "ok", "error": None, "end": end, "speed_mps": speed_mps, **episode_metrics(trace),
+              "dpad": [[round(t.t_s, 2), t.kind, t.text] for t in transitions or []]}
     if cfg.keep_trajectories:
         record["trajectory"] = {
             "dt_s": trace.dt_s,
@@ -159,13 +173,35 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
         _sample(traces[e], scenes[e], env.poses[e], env.handlers[e, :2], env.peds[e], flags[e], False)
     steps = env.max_steps if cfg.max_steps is None else min(env.max_steps, cfg.max_steps)
     speeds = env.speed_mps.copy()
+    machines = [DpadStateMachine(float(speeds[e]), paused=False) for e in range(n)]
+    presses = [sorted(env.worlds[e].dpad, key=lambda p: p.t_s) for e in range(n)]
+    said: list[list[Transition]] = [[] for _ in range(n)]
+    waiting: dict[int, str] = {}
     for _ in range(steps):
         running = [e for e in range(n) if records[e] is None]
         if not running:
             break
+        for e in running:
+            _handler_commands(float(env.t_s[e]), machines[e], presses[e], said[e], controller)
+            speeds[e] = machines[e].speed_mps
+        if (env.speed_mps != speeds).any():
+            env.set_speed(speeds)
         ctxs = [StepContext(env=e, pose=env.poses[e].copy(), t_s=float(env.t_s[e]), speed_mps=float(speeds[e]),
-                            scene=scenes[e], peds=env.peds[e].copy()) for e in running]
+                            scene=scenes[e], peds=env.peds[e].copy(), turn=machines[e].turn) for e in running]
         twists, errors = _commands(controller, obs[running], ctxs)
+        for j, e in enumerate(running):
+            t_s = float(env.t_s[e])
+            if e in getattr(controller, "taken", ()):
+                said[e] += machines[e].turn_taken(t_s)
+            why = getattr(controller, "waiting", {}).get(e)
+            if why is not None and waiting.get(e) != why:
+                said[e].append(Transition(t_s=t_s, kind="turn", text=f"waiting: {why}"))
+            if why is None:
+                waiting.pop(e, None)
+            else:
+                waiting[e] = why
+            if not machines[e].moving:
+                twists[j] = 0.0
         actions = np.zeros((n, 3), dtype=np.float32)
         decisions = {}
         for j, e in enumerate(running):
@@ -187,14 +223,25 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
                     info["collisions"][e], goal)
             if done:
                 end = "goal" if goal else "left_map" if info["left_map"][e] else "time_limit"
-                records[e] = _record(trace, end, float(speeds[e]), cfg)
+                records[e] = _record(trace, end, float(speeds[e]), cfg, said[e])
                 if on_done:
                     on_done()
     for _ in range(sum(r is None for r in records)):
         if on_done:
             on_done()
-    return [r if r is not None else _record(traces[e], "step_cap", float(speeds[e]), cfg)
+    return [r if r is not None else _record(traces[e], "step_cap", float(speeds[e]), cfg, said[e])
             for e, r in enumerate(records)]
+
+
+def _handler_commands(t_s: float, machine: DpadStateMachine, presses: list, said: list[Transition],
+                      controller: Controller) -> None:
+    """Feed an episode's D-pad presses due by ``t_s`` through its state machine (popping them from
+    ``presses``, adding its transitions to ``said``); a pending turn that ``controller`` cannot take is
+    cancelled, saying why."""
+    while presses and presses[0].t_s <= t_s + 1e-9:
+        said += machine.press(presses.pop(0).button, t_s)
+    if machine.turn != "none" and not getattr(controller, "takes_turn_requests", False):
+        said += machine.cancel_turn(t_s, f"the {controller.name} controller cannot take turn requests")
 
 
 def _sample(trace: EpisodeTrace, scene: SceneGeometry, pose: np.ndarray, handler: np.ndarray, peds: np.ndarray,

@@ -32,7 +32,7 @@ MPC_PREFIX = "imitation_mpc_"
 """Namespace prefix of the ``--imitation-mpc-*`` flags (``BevMPCConfig``'s numbers and candidate lists)."""
 
 MODES: tuple[str, ...] = ("export_only", "quality_curve", "eval_only", "validate", "pretrain_encoder", "imitate",
-                          "resume")
+                          "resume", "config")
 """What ``milo train`` does instead of a new PPO run; at most one per command (argparse refuses two)."""
 NO_TRAINING_MODES: tuple[str, ...] = ("export_only", "quality_curve", "eval_only", "validate")
 """Modes that train nothing, so a training-configuration flag beside them would be ignored."""
@@ -133,6 +133,9 @@ def _ignored_flags(args: argparse.Namespace) -> str | None:
     given = {k for k in vars(args) if k not in MODES}
     mpc = sorted(k for k in given if k.startswith(MPC_PREFIX))
     imitation = sorted(k for k in given if k in {"imitation_" + f.name for f in dataclasses.fields(ImitationConfig)})
+    trained = given & {f.name for f in dataclasses.fields(TrainConfig)}
+    if mode == "config" and (imitation or mpc or trained):
+        return f"{_flag(sorted([*imitation, *mpc, *trained])[0])} belongs in the recipe file (--config)"
     if imitation and mode != "imitate":
         return f"{_flag(imitation[0])} is for --imitate"
     if mpc and mode != "imitate" and str(args.eval_only) != "mpc":
@@ -158,6 +161,11 @@ def _run(args: argparse.Namespace) -> int:
     from milo.scale.executor import ScaleError
 
     try:
+        if args.config:
+            from milo.learn.recipe import load_recipe, run_recipe
+
+            print(json.dumps(run_recipe(load_recipe(args.config), progress=not args.no_progress), indent=2))
+            return 0
         if args.export_only:
             pt, onnx_path = export_checkpoint(args.export_only, args.out)
             print(json.dumps({"torchscript": str(pt), "onnx": str(onnx_path)}))
@@ -281,6 +289,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run folder: checkpoints, logs, figure (default %(default)s)")
     modes = p.add_mutually_exclusive_group()
     modes.add_argument("--resume", action="store_true", help="continue the latest checkpoint in --run-dir")
+    modes.add_argument("--config", type=Path, default=None, metavar="YAML",
+                       help="make a policy from a recipe file, end to end (milo.learn.recipe; the shipped one: "
+                            "configs/milo_cnn_v10.yaml)")
     p.add_argument("--out", type=Path, default=None,
                    help="export stem: writes OUT.pt (TorchScript) and OUT.onnx (default RUN_DIR/policy)")
     modes.add_argument("--export-only", type=Path, default=None, metavar="CHECKPOINT",

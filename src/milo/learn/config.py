@@ -100,6 +100,11 @@ class TrainConfig:
     obstacle_count_range: tuple[int, int] = (0, 6)
     """Obstacles per generated training world (``WorldGenConfig.obstacle_count_range``); the
     held-out and validation episodes always use the generator's default (0-6)."""
+    handler_model: str = "follow"
+    """The simulated handler (``SimConfig.handler_model``): ``"follow"`` walks beside the robot where
+    there is room and falls in behind where there is not, in worlds that keep the pair a passage;
+    ``"rigid"`` is the paper's fixed handler in the paper's worlds, which every shipped policy up to
+    milo_cnn_v10 was trained on (``configs/milo_cnn_v10.yaml``)."""
     episode_steps: int = 100
     """Steps per generated training episode (``SimConfig.episode_steps``; 100 = 25 s). Fewer give
     more distinct worlds per labelled frame; the held-out and validation episodes always run 100."""
@@ -190,6 +195,8 @@ class TrainConfig:
         self.reward_overrides()  # validates names and numbers
         if not 0.0 <= self.pedestrian_give_way_prob <= 1.0:
             raise ValueError(f"pedestrian_give_way_prob must be in [0, 1], got {self.pedestrian_give_way_prob}")
+        if self.handler_model not in ("follow", "rigid"):
+            raise ValueError(f"handler_model must be 'follow' or 'rigid', got {self.handler_model!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         counts = self.obstacle_count_range
@@ -237,6 +244,8 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig fields: {sorted(unknown)}")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        # a run saved before the follower existed trained with the paper's rigid handler
+        values.setdefault("handler_model", "rigid")
         return cls(**values)
 
     def differences(self, other: TrainConfig, ignore: frozenset[str] = RESUME_FREE_FIELDS) -> list[str]:

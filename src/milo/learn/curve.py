@@ -71,7 +71,7 @@ def quality_curve(run_dir: str | Path, *, num_episodes: int = 100, every: int = 
     for it, path in tqdm(picked, desc="quality curve", unit="checkpoint", disable=not progress):
         policy, config, infos = policy_from_checkpoint(path)
         result = evaluate(CoarseActor(policy), num_episodes=num_episodes, seed=seed, obs_size_px=config.obs_size_px,
-                          viewport_m=config.viewport_m)
+                          viewport_m=config.viewport_m, handler_model=config.handler_model)
         per_it = infos["imitation"]["steps_per_round"] if "imitation" in infos else config.num_steps_per_env
         rows.append({"it": it, "wall_s": infos.get("wall_s"), "env_steps": (it + 1) * config.num_envs * per_it,
                      **result.to_dict()})
@@ -100,7 +100,8 @@ def validate(paths: list[Path], *, num_episodes: int = 500, seeds: tuple[int, ..
         infos_of.append(infos)
         actor = executor.share(CoarseActor(policy))
         jobs += [EvalJob(actor=actor, options={"num_episodes": num_episodes, "seed": seed,
-                                               "obs_size_px": config.obs_size_px, "viewport_m": config.viewport_m})
+                                               "obs_size_px": config.obs_size_px, "viewport_m": config.viewport_m,
+                                               "handler_model": config.handler_model})
                  for seed in seeds]
     bar = tqdm(total=len(jobs) * num_episodes, desc="validate", unit="ep", disable=not progress)
     results = executor.map(run_eval_job, jobs, on_result=lambda i, r: bar.update(num_episodes))

@@ -4,10 +4,12 @@ The full scenario evaluation is ``milo eval``; this is the quick check training 
 generated episodes from a seed training never uses, rendered at the contract's 200 px, the
 policy's deterministic action, the default walking speed, pedestrians giving way (the
 simulator's default; ``pedestrians_give_way=False`` is the harder variant where everyone walks
-blind). An episode *succeeds* when neither robot nor handler touches a wall, an obstacle or a
-pedestrian at any step (off-road is not a collision: the paper scores it as a soft -0.1
-penalty, and it is reported on its own). Episodes run their full 100 steps: evaluation never
-ends an episode at a contact.
+blind), the handler who follows (``handler_model="follow"``, the simulator's default, in worlds
+whose generator leaves the pair a passage; ``"rigid"`` is the paper's fixed handler in the paper's
+worlds, the benchmark every shipped policy's figures up to v10 were measured on). An episode
+*succeeds* when neither robot nor handler touches a wall, an obstacle or a pedestrian at any step
+(off-road is not a collision: the paper scores it as a soft -0.1 penalty, and it is reported on its
+own). Episodes run their full 100 steps: evaluation never ends an episode at a contact.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from milo.sim.env import make_vec_env
+from milo.sim.env import handler_overrides, make_vec_env
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS
 
 HELDOUT_SEED = 1_000_003
@@ -59,6 +61,8 @@ class EvalResult:
     seed: int
     obs_size_px: int
     pedestrians_give_way: bool = True
+    handler_model: str = "follow"
+    """``follow`` or ``rigid`` (``SimConfig.handler_model``)."""
     failed_episodes: tuple[int, ...] = ()
     """Indices, in the fixed episode order, of the episodes with a wall, obstacle or pedestrian
     collision (those ``collision_free_rate`` counts against): the same index is the same world for every
@@ -78,14 +82,16 @@ class EvalResult:
 def evaluate(
     policy: Actor, *, num_episodes: int = 500, seed: int = HELDOUT_SEED, num_envs: int = 50,
     obs_size_px: int = 200, viewport_m: float = 4.0, pedestrians_give_way: bool = True,
+    handler_model: str = "follow",
 ) -> EvalResult:
     """Run ``num_episodes`` generated episodes (the first ones of each env slot, in a fixed order)."""
     if num_episodes < 1 or num_envs < 1:
         raise ValueError("num_episodes and num_envs must be positive")
     num_envs = min(num_envs, num_episodes)
     per_env = -(-num_episodes // num_envs)
-    blind = {} if pedestrians_give_way else {"pedestrian_avoidance": None}
-    env = make_vec_env(num_envs, seed=seed, viewport_m=viewport_m, obs_size_px=obs_size_px, **blind)
+    overrides: dict[str, Any] = {} if pedestrians_give_way else {"pedestrian_avoidance": None}
+    overrides.update(handler_overrides(handler_model))
+    env = make_vec_env(num_envs, seed=seed, viewport_m=viewport_m, obs_size_px=obs_size_px, **overrides)
     obs, _ = env.reset()
     attach = getattr(policy, "attach", None)
     if attach is not None:  # a privileged actor (milo.learn.expert) reads the env's state
@@ -126,6 +132,7 @@ def evaluate(
         seed=seed,
         obs_size_px=obs_size_px,
         pedestrians_give_way=pedestrians_give_way,
+        handler_model=handler_model,
         failed_episodes=tuple(int(i) for i in np.flatnonzero(serious)),
     )
 

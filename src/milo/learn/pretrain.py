@@ -58,9 +58,10 @@ def encoder_inputs(config: TrainConfig) -> dict[str, Any]:
 def collect(config: TrainConfig, cfg: EncoderPretrainConfig, num_envs: int, seed: int,
             progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(frames (F, 9, s, s) uint8, flags (F, H * L) float32) from ``num_envs`` random walks."""
-    from milo.sim.env import make_vec_env
+    from milo.sim.env import handler_overrides, make_vec_env
 
-    env = make_vec_env(num_envs, seed=seed, viewport_m=config.viewport_m, obs_size_px=config.obs_size_px)
+    env = make_vec_env(num_envs, seed=seed, viewport_m=config.viewport_m, obs_size_px=config.obs_size_px,
+                       **handler_overrides(config.handler_model))
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     s, n_flags = config.obs_size_px, len(cfg.horizons_s) * len(cfg.lateral_offsets_m)

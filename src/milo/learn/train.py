@@ -124,14 +124,15 @@ def training_terminations(config: TrainConfig) -> tuple[str, ...]:
 def training_env(config: TrainConfig, env_seed: int, obs_size_px: int | None = None) -> Any:
     """The training envs of ``config`` (rewards, episode ends, world settings), rendered at
     ``obs_size_px`` (default: the config's)."""
-    from milo.sim.env import make_vec_env
+    from milo.sim.env import handler_overrides, make_vec_env
     from milo.sim.generate import WorldGenConfig
 
+    world = WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
+                           obstacle_count_range=config.obstacle_count_range)
     return make_vec_env(config.num_envs, seed=env_seed, viewport_m=config.viewport_m,
                         obs_size_px=obs_size_px or config.obs_size_px, rewards=training_rewards(config),
                         terminate_on=training_terminations(config), episode_steps=config.episode_steps,
-                        world=WorldGenConfig(give_way_prob=config.pedestrian_give_way_prob,
-                                             obstacle_count_range=config.obstacle_count_range))
+                        **handler_overrides(config.handler_model, world))
 
 
 def _make_runner(config: TrainConfig, run_dir: Path | None, env_seed: int) -> Any:

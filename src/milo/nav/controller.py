@@ -56,6 +56,9 @@ class NavDecision:
     """(3,) forward_mps, lateral_mps, yaw_radps (body frame), before the safety filter."""
     turn_taken: bool = False
     """The controller committed to the requested turn; the runtime clears the request."""
+    waiting: str | None = None
+    """Why the controller stands still for the handler to choose (a junction without a way ahead, a
+    dead end); the runtime tells the handler. None: walking."""
 
 
 class NavController(Protocol):
@@ -78,16 +81,19 @@ class NavController(Protocol):
 class PolicyNav:
     """A trained policy file (TorchScript): the BEV stack -> normalised action -> twist with the
     scaling it was trained with, at the handler's walking speed. The shipped policies do not read
-    the turn request."""
+    the turn request; with ``turn_guide`` (the default) a ``milo.nav.turns.GuidedView`` shows them
+    only the way to take at a junction, and the robot stands where the handler must choose."""
 
     name = "policy"
-    takes_turn_requests = False
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, turn_guide: bool = True) -> None:
         from milo.nav.policy import load_policy
+        from milo.nav.turns import GuidedView, JunctionGuideConfig
 
         self.policy = load_policy(path)
         m = self.policy.metadata
+        self.takes_turn_requests = turn_guide
+        self.view = GuidedView(JunctionGuideConfig(viewport_m=m.viewport_m)) if turn_guide else None
         self.limits = VelocityLimits(target_forward_mps=m.target_forward_mps,
                                      forward_action_scale_mps=m.forward_action_scale_mps,
                                      max_lateral_mps=m.max_lateral_mps, max_yaw_radps=m.max_yaw_radps)
@@ -95,13 +101,20 @@ class PolicyNav:
 
     def reset(self) -> None:
         self.policy.reset()
+        if self.view is not None:
+            self.view.reset()
 
     def twists(self, obs: np.ndarray, speeds_mps: np.ndarray) -> np.ndarray:
         """(N, 3) twists for (N, 9, 200, 200) uint8 stacks at walking speeds (N,)."""
         return action_to_twist(self.policy.act(obs), np.asarray(speeds_mps, dtype=np.float64), self.limits)
 
     def decide(self, inp: NavInput) -> NavDecision:
-        return NavDecision(twist=self.twists(inp.bev_stack[None], np.array([inp.command.speed_mps]))[0])
+        if self.view is None:
+            return NavDecision(twist=self.twists(inp.bev_stack[None], np.array([inp.command.speed_mps]))[0])
+        stack, step = self.view.step(inp.bev_stack, float(inp.pose[2]), inp.command.turn)
+        twist = self.twists(stack[None], np.array([inp.command.speed_mps]))[0]
+        return NavDecision(twist=np.zeros(3) if step.waiting else twist, turn_taken=step.turn_taken,
+                           waiting=step.waiting)
 
     def describe(self) -> dict[str, Any]:
         import dataclasses

@@ -127,6 +127,8 @@ class Runtime:
         self._command: PlannedCommand | None = None
         self._last_latency_stamp = -math.inf
         self.transitions: list[Transition] = []
+        self._waiting: str | None = None
+        """Why the controller last stood still for the handler to choose (None: walking)."""
         """Everything the state machine did, in order."""
         self.stops: list[StopRecord] = []
         self.commands: list[tuple[float, float, float, float]] = []
@@ -374,6 +376,10 @@ class Runtime:
             self._command = PlannedCommand(twist=twist, t_s=now_s, ready_s=self.clock.now(), lidar_stamp_s=lidar_stamp)
             if decision.turn_taken:
                 self._apply(self.machine.turn_taken(now_s))
+            waiting = decision.waiting
+            if waiting is not None and waiting != self._waiting:  # said once per stop, spoken by the sinks
+                self._apply([Transition(t_s=now_s, kind="turn", text=f"waiting: {waiting}")])
+            self._waiting = waiting
         if lidar_stamp > self._last_latency_stamp:
             self._last_latency_stamp = lidar_stamp
             self.latencies_s.append(self.clock.now() - lidar_stamp)

@@ -21,6 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
+from typing import Any, Literal
 
 import numpy as np
 from numba import njit
@@ -34,11 +35,13 @@ from milo.geometry import (
     body_to_world,
     handle_to_handler_body,
     integrate_twist,
+    world_to_body,
 )
 from milo.rates import RATES
 from milo.sim import kernels
 from milo.sim.backends import get_backend
 from milo.sim.generate import WorldGenConfig, generate_world
+from milo.sim.handler import HandlerFollowConfig, follow_handlers, settle_handlers
 from milo.sim.noise import gap_bank
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS, RewardConfig, reward_terms, weigh
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewport, metres_per_px
@@ -114,6 +117,13 @@ class SimConfig:
     handler_elevation_range_rad: tuple[float, float] = (0.35, 0.8)
     handler_clearance_m: float = 0.05
     """Minimum gap between the handler's circle and the robot's footprint when sampling."""
+    handler_model: Literal["follow", "rigid"] = "follow"
+    """``follow``: the handler walks toward the sampled handle set-up, pulled by the handle and kept
+    out of walls and obstacles, falling in behind in narrow places (``milo.sim.handler``); ``rigid``:
+    the paper's handler, fixed at the sampled offset (the paper's benchmark and the shipped
+    policies' training)."""
+    handler_follow: HandlerFollowConfig = field(default_factory=HandlerFollowConfig)
+    """How the following handler walks."""
     spawn_tries: int = 30
     """Handle set-ups tried per generated world for a spawn where neither robot nor handler
     touches a wall, an obstacle or a pedestrian; when none fits, the world is redrawn (a handler
@@ -144,6 +154,8 @@ class SimConfig:
     """Kernel backend (``milo.sim.backends``)."""
 
     def __post_init__(self) -> None:
+        if self.handler_model not in ("follow", "rigid"):
+            raise ValueError(f"SimConfig.handler_model: expected 'follow' or 'rigid', got {self.handler_model!r}")
         unknown = sorted(set(self.terminate_on) - set(COLLISION_TERMS))
         if unknown:
             raise ValueError(f"terminate_on: unknown collision terms {unknown}; expected names in {COLLISION_TERMS}")
@@ -286,8 +298,14 @@ class BatchedGuideDogEnv:
         self.has_prev = np.zeros(n, dtype=bool)
         self.speed_mps = np.full(n, self.cfg.limits.target_forward_mps)
         self.handler_body = np.zeros((n, 2))
+        """Where each handler is, in the robot's body frame (what the encoders read, with the length)."""
+        self.handler_pref_body = np.zeros((n, 2))
+        """The episode's handle set-up as a body-frame offset: where the handler prefers to walk."""
         self.handle_length_m = np.ones(n)
         """Length of each env's telescopic handle (with ``handler_body``, what the encoders read)."""
+        self._handler_vel = np.zeros((n, 2))
+        self._handler_goal = np.zeros((n, 2))
+        self._follow = self.cfg.handler_model == "follow"
         self.handlers = np.zeros((n, 3))
         self.goals = np.full((n, 3), np.nan)
         self.obstacles = np.zeros((n, 1, 6))
@@ -335,6 +353,7 @@ class BatchedGuideDogEnv:
             gap = math.hypot(max(abs(xy[0]) - g.half_length_m, 0.0), max(abs(xy[1]) - g.half_width_m, 0.0))
             if gap >= g.handler_radius_m + cfg.handler_clearance_m:
                 self.handler_body[e] = xy
+                self.handler_pref_body[e] = xy
                 self.handle_length_m[e] = length
                 return
         raise ValueError(f"world {world.name!r}: the handle set-up puts the handler on the robot "
@@ -440,6 +459,11 @@ class BatchedGuideDogEnv:
         self.steps[e] = 0
         self.has_prev[e] = False
         self.prev_actions[e] = 0.0
+        # the pair was already walking: the handler where they would settle, at the robot's pace
+        if self._follow:
+            self._handler_goal[e] = self._settle_env(e)
+            self.handler_body[e] = world_to_body(self.poses[e], self._handler_goal[e])
+        self._handler_vel[e] = self.speed_mps[e] * np.array([math.cos(self.poses[e, 2]), math.sin(self.poses[e, 2])])
         if rng.random() < self.cfg.gap_prob:
             tile = self._gaps[rng.integers(len(self._gaps))]
             row, col = rng.integers(0, tile.shape[0], 2)
@@ -458,6 +482,49 @@ class BatchedGuideDogEnv:
         """(M, 3) handler circles (x, y, r) for robot poses (M, 3) and handle offsets (M, 2)."""
         radius = np.full(len(poses), self.cfg.geometry.handler_radius_m)
         return np.column_stack([body_to_world(poses, handler_body), radius])
+
+    def _handler_args(self) -> tuple:
+        """The follower kernels' arguments after the poses and preferred offsets (``milo.sim.handler``)."""
+        g, f = self.cfg.geometry, self.cfg.handler_follow
+        return (self.grids, self.grid_origins, self.cfg.map_res_m, self.env_grid, self.obstacles, self.n_obstacles,
+                g.handle_mount_xy_m[0], g.handle_mount_xy_m[1], g.handler_radius_m, self._half[0], self._half[1],
+                self.handle_length_m * math.cos(f.min_elevation_rad), f.clearance_m, f.arc_steps)
+
+    def _settle_env(self, e: int) -> np.ndarray:
+        """(2,) world place env ``e``'s following handler would take beside its robot now."""
+        s = slice(e, e + 1)
+        args = list(self._handler_args())
+        for i in (3, 4, 5, 11):
+            args[i] = args[i][s]
+        out = np.zeros((1, 2))
+        settle_handlers(out, self.poses[s], self.handler_pref_body[s], *args)
+        return out[0]
+
+    def _walk_handlers(self) -> None:
+        """One step of every following handler toward the robots' new poses; ``handler_body`` then
+        holds where each one is."""
+        f = self.cfg.handler_follow
+        xy = np.ascontiguousarray(self.handlers[:, :2])
+        follow_handlers(xy, self._handler_vel, self._handler_goal, self.poses, self.handler_pref_body,
+                               *self._handler_args(), self.cfg.dt_s, f.max_speed_mps, f.max_accel_mps2, f.catch_s)
+        c, s = np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2])
+        d = xy - self.poses[:, :2]
+        self.handler_body[:, 0] = c * d[:, 0] + s * d[:, 1]
+        self.handler_body[:, 1] = -s * d[:, 0] + c * d[:, 1]
+
+    def settled_handlers(self, poses: np.ndarray) -> np.ndarray:
+        """(N, K, 2) world places the following handlers would take beside hypothetical robot poses
+        (N, K, 3): the set-up's offset, or where walls and obstacles leave room, nearer behind."""
+        n, k = poses.shape[:2]
+        flat = np.ascontiguousarray(poses.reshape(n * k, 3), dtype=np.float64)
+        out = np.zeros((n * k, 2))
+        args = list(self._handler_args())
+        args[3] = np.repeat(self.env_grid, k)
+        args[4] = np.repeat(self.obstacles, k, axis=0)
+        args[5] = np.repeat(self.n_obstacles, k)
+        args[11] = np.repeat(args[11], k)
+        settle_handlers(out, flat, np.repeat(self.handler_pref_body, k, axis=0), *args)
+        return out.reshape(n, k, 2)
 
     def _update_agents(self) -> None:
         self.handlers[:] = self._handlers_at(self.poses, self.handler_body)
@@ -523,10 +590,11 @@ class BatchedGuideDogEnv:
     def probe_contacts(self, poses: np.ndarray, ahead_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """What-if check of hypothetical robot poses, with the same kernel ``step`` scores with.
 
-        ``poses`` (N, K, 3): K robot poses per env, the handler at its handle offset from each;
-        ``ahead_s`` (K,): the pedestrians are placed where their routes put them that many seconds
-        from now, keeping their current sideways shifts. Returns collision flags (N, K, 8) in
-        ``COLLISION_TERMS`` order and danger occupancies (N, K, 2). Nothing in the env changes.
+        ``poses`` (N, K, 3): K robot poses per env, the handler at its handle offset from each (the
+        following handler where it would settle, ``settled_handlers``); ``ahead_s`` (K,): the
+        pedestrians are placed where their routes put them that many seconds from now, keeping their
+        current sideways shifts. Returns collision flags (N, K, 8) in ``COLLISION_TERMS`` order and
+        danger occupancies (N, K, 2). Nothing in the env changes.
         """
         n = self.num_envs
         poses = np.asarray(poses, dtype=np.float64)
@@ -535,7 +603,11 @@ class BatchedGuideDogEnv:
             raise ValueError(f"poses must be ({n}, K, 3) and ahead_s (K,), got {poses.shape} and {ahead_s.shape}")
         k = poses.shape[1]
         flat = poses.reshape(n * k, 3)
-        handlers = self._handlers_at(flat, np.repeat(self.handler_body, k, axis=0))
+        if self._follow:
+            handlers = np.column_stack([self.settled_handlers(poses).reshape(n * k, 2),
+                                        np.full(n * k, self.cfg.geometry.handler_radius_m)])
+        else:
+            handlers = self._handlers_at(flat, np.repeat(self.handler_body, k, axis=0))
         times, which = np.unique(ahead_s, return_inverse=True)
         placed = np.zeros((n, len(times), *self.peds.shape[1:]))
         heading = np.zeros_like(self.ped_heading)
@@ -615,6 +687,8 @@ class BatchedGuideDogEnv:
         self.poses[:] = integrate_twist(self.poses, twist, self.cfg.dt_s)
         self.t_s += self.cfg.dt_s
         self.steps += 1
+        if self._follow:
+            self._walk_handlers()
         self._update_agents()
         self._give_way()
         collisions, occupancy = self.reward_features()
@@ -661,6 +735,22 @@ class BatchedGuideDogEnv:
     @property
     def collision_names(self) -> tuple[str, ...]:
         return COLLISION_TERMS
+
+
+HANDLER_MODELS: tuple[str, ...] = ("follow", "rigid")
+"""``SimConfig.handler_model`` choices."""
+
+
+def handler_overrides(handler_model: str, world: WorldGenConfig | None = None) -> dict[str, Any]:
+    """``SimConfig`` fields of a handler model for generated worlds: the follower in worlds that
+    keep the pair a passage, or the paper's rigid handler in the paper's worlds (no passage check,
+    so a seed draws the worlds it drew before the follower existed)."""
+    if handler_model not in HANDLER_MODELS:
+        raise ValueError(f"handler_model: expected one of {HANDLER_MODELS}, got {handler_model!r}")
+    world = world or WorldGenConfig()
+    if handler_model == "rigid":
+        world = dataclasses.replace(world, min_passage_m=None)
+    return {"handler_model": handler_model, "world": world}
 
 
 def make_vec_env(

@@ -50,6 +50,14 @@ class WorldGenConfig:
     spawn_yaw_jitter_rad: float = 0.3
     goal_distance_m: float = 20.0
     """Goal placed this far along the robot's road (used by evaluation of generated episodes)."""
+    min_passage_m: float | None = 0.8
+    """Every cross-section of every road keeps a free stretch at least this wide between obstacles
+    and the road's edges: the following handler's 0.5 m in tandem behind the robot with 0.15 m
+    either side (``milo.sim.handler``). An obstacle that would leave less is drawn again, so
+    generated worlds can be passed; ``passage_report`` says why one cannot (a road narrower than
+    this). None: no check, the paper's worlds, drawn exactly as before this field (the rigid
+    handler's benchmark)."""
+
 
     def __post_init__(self) -> None:
         _check_value("size_m", self.size_m, 8.0, 200.0)
@@ -73,6 +81,8 @@ class WorldGenConfig:
         _check_value("spawn_yaw_jitter_rad", self.spawn_yaw_jitter_rad, 0.0, math.pi)
         _check_value("obstacle_clear_start_m", self.obstacle_clear_start_m, 0.0, self.size_m)
         _check_value("goal_distance_m", self.goal_distance_m, 0.1, 2.0 * self.size_m)
+        if self.min_passage_m is not None:
+            _check_value("min_passage_m", self.min_passage_m, 0.0, 20.0)
 
 
 def _number(name: str, value: object) -> float:
@@ -186,12 +196,71 @@ def _spawn(
     return line, k, float(s[k]), (float(xy[0]), float(xy[1]), float(yaw))
 
 
+PASSAGE_STEP_M = 0.05
+"""Spacing of the points a road's cross-section is checked at (``min_passage_m``)."""
+
+
+def _inside_obstacles(points: np.ndarray, obstacles: list[Obstacle]) -> np.ndarray:
+    """(...,) bool: which points (..., 2) lie inside any of ``obstacles``."""
+    inside = np.zeros(points.shape[:-1], dtype=bool)
+    for o in obstacles:
+        d = points - np.asarray(o.center)
+        if o.shape == "cylinder":
+            inside |= np.hypot(d[..., 0], d[..., 1]) <= o.radius_m
+        else:
+            c, s = math.cos(o.yaw_rad), math.sin(o.yaw_rad)
+            inside |= (np.abs(c * d[..., 0] + s * d[..., 1]) <= 0.5 * o.size_m[0]) & \
+                (np.abs(-s * d[..., 0] + c * d[..., 1]) <= 0.5 * o.size_m[1])
+    return inside
+
+
+def narrowest_passage_m(paths: tuple[Path, ...], obstacles: list[Obstacle] | tuple[Obstacle, ...],
+                        near: np.ndarray | None = None, within_m: float = math.inf) -> float:
+    """The widest free stretch of the narrowest cross-section, over every road's centre-line samples
+    (those within ``within_m`` of ``near`` only, when given): what the pair must fit through."""
+    narrowest = math.inf
+    for road in paths:
+        line = road.centerline()
+        keep = np.ones(len(line), dtype=bool) if near is None else np.hypot(*(line - near).T) <= within_m
+        if not keep.any():
+            continue
+        u = np.arange(-0.5 * road.width_m, 0.5 * road.width_m + 1e-9, PASSAGE_STEP_M)
+        points = line[keep, None, :] + u[None, :, None] * polyline_normals(line)[keep, None, :]
+        free = ~_inside_obstacles(points, list(obstacles))
+        # longest run of free points per cross-section
+        best = np.zeros(len(points))
+        run = np.zeros(len(points))
+        for j in range(len(u)):
+            run = np.where(free[:, j], run + 1, 0)
+            best = np.maximum(best, run)
+        narrowest = min(narrowest, float(np.maximum(best - 1, 0).min()) * PASSAGE_STEP_M)
+    return narrowest
+
+
+def passage_report(world: World, cfg: WorldGenConfig | None = None) -> str | None:
+    """Why the pair cannot pass ``world`` (a generated one), or None when every road leaves the
+    config's ``min_passage_m``."""
+    need = (cfg or WorldGenConfig()).min_passage_m
+    if need is None:
+        return None
+    narrow = [f"road {k} is {p.width_m:.2f} m wide" for k, p in enumerate(world.paths) if p.width_m < need]
+    if narrow:
+        return f"{', '.join(narrow)}: narrower than the pair's {need:g} m passage (min_passage_m)"
+    gap = narrowest_passage_m(world.paths, world.obstacles)
+    if gap < need:
+        return f"obstacles leave a {gap:.2f} m passage, narrower than the pair's {need:g} m (min_passage_m)"
+    return None
+
+
 def _obstacles(
     rng: np.random.Generator, cfg: WorldGenConfig, paths: tuple[Path, ...], start_xy: np.ndarray
 ) -> tuple[Obstacle, ...]:
     out: list[Obstacle] = []
     n = int(rng.integers(cfg.obstacle_count_range[0], cfg.obstacle_count_range[1] + 1))
     lines = [p.centerline() for p in paths]
+    need = cfg.min_passage_m
+    # a road narrower than the passage cannot keep one anyway (``passage_report`` says so)
+    check = need is not None and min(p.width_m for p in paths) >= need
     for _ in range(20 * n):
         if len(out) == n:
             break
@@ -204,13 +273,18 @@ def _obstacles(
             continue
         if rng.random() < cfg.cylinder_prob:
             radius = 0.5 * rng.uniform(*cfg.obstacle_size_range_m)
-            out.append(Obstacle(shape="cylinder", center=(float(center[0]), float(center[1])), radius_m=radius,
-                                height_m=float(rng.uniform(0.5, 1.2))))
+            new = Obstacle(shape="cylinder", center=(float(center[0]), float(center[1])), radius_m=radius,
+                           height_m=float(rng.uniform(0.5, 1.2)))
         else:
             size = rng.uniform(*cfg.obstacle_size_range_m, 2)
-            out.append(Obstacle(shape="box", center=(float(center[0]), float(center[1])),
-                                size_m=(float(size[0]), float(size[1])), yaw_rad=float(rng.uniform(0, math.pi)),
-                                height_m=float(rng.uniform(0.4, 1.2))))
+            new = Obstacle(shape="box", center=(float(center[0]), float(center[1])),
+                           size_m=(float(size[0]), float(size[1])), yaw_rad=float(rng.uniform(0, math.pi)),
+                           height_m=float(rng.uniform(0.4, 1.2)))
+        # only cross-sections near the new obstacle can have narrowed; 3.5 m covers the largest
+        # obstacle's reach (0.64 m) plus the widest road's half width beside it
+        if check and narrowest_passage_m(paths, [*out, new], center, 3.5) < need:  # type: ignore[operator]
+            continue
+        out.append(new)
     return tuple(out)
 
 

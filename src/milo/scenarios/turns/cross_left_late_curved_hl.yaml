@@ -1,0 +1,39 @@
+# written by bench/turns.py
+name: cross_left_late_curved_hl
+description: cross junction, request left (late), curved approach, handler on the left
+paths:
+- kind: bezier
+  points:
+  - [0, -3]
+  - [5, -3]
+  - [8, 0]
+  - [12.0, 0]
+  width_m: 2.0
+  walls: none
+- kind: polyline
+  points:
+  - [12.0, 0]
+  - [12.0, 10.0]
+  width_m: 2.0
+  walls: none
+- kind: polyline
+  points:
+  - [12.0, 0]
+  - [12.0, -10.0]
+  width_m: 2.0
+  walls: none
+- kind: polyline
+  points:
+  - [12.0, 0]
+  - [22.0, 0]
+  width_m: 2.0
+  walls: none
+start: [1.0, -3.0, 0.0]
+handler: {side: left, handle_length_m: 1.0}
+speed_mps: 0.9
+time_limit_s: 40.0
+goal:
+  center: [12.0, 9.0]
+  radius_m: 1.0
+dpad:
+- {t_s: 8.8, button: left}

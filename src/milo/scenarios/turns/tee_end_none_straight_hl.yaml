@@ -1,0 +1,26 @@
+# written by bench/turns.py
+name: tee_end_none_straight_hl
+description: tee end junction, request none, straight approach, handler on the left
+paths:
+- kind: polyline
+  points:
+  - [0, 0]
+  - [12.0, 0]
+  width_m: 2.0
+  walls: none
+- kind: polyline
+  points:
+  - [12.0, 0]
+  - [12.0, 10.0]
+  width_m: 2.0
+  walls: none
+- kind: polyline
+  points:
+  - [12.0, 0]
+  - [12.0, -10.0]
+  width_m: 2.0
+  walls: none
+start: [1.0, 0.0, 0.0]
+handler: {side: left, handle_length_m: 1.0}
+speed_mps: 0.9
+time_limit_s: 40.0
