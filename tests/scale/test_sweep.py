@@ -10,7 +10,7 @@ from types import ModuleType
 import pytest
 
 from milo.cli import main
-from milo.scale.sweep import SweepConfigError, load_sweep
+from milo.learn.sweep import SweepConfigError, load_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -71,7 +71,7 @@ def test_unknown_key_through_the_cli_exits_2_and_touches_nothing(tmp_path: Path,
 def test_a_teacher_sweep_runs_refuses_to_overwrite_and_resumes(ray_session: ModuleType, tmp_path: Path,
                                                               capsys: pytest.CaptureFixture[str]) -> None:
     path, out = _write(tmp_path, TEACHER), tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out)]) == 0
+    assert main(["sweep", str(path), "--out", str(out)]) == 0, capsys.readouterr().err
     table = capsys.readouterr().out
     root = out / "tiny"
     assert "| base |" in table and "| imitation_mpc_discount=0.85 |" in table
@@ -85,6 +85,6 @@ def test_a_teacher_sweep_runs_refuses_to_overwrite_and_resumes(ray_session: Modu
     assert "a sweep of this name exists; --resume continues it" in capsys.readouterr().err
     assert (root / "results.json").read_text() == before
 
-    assert main(["sweep", str(path), "--out", str(out), "--resume"]) == 0  # finished trials are kept, not rerun
+    assert main(["sweep", str(path), "--out", str(out), "--resume"]) == 0, capsys.readouterr().err  # nothing rerun
     again = json.loads((root / "results.json").read_text())["trials"]
     assert [t["success_rate"] for t in again] == [t["success_rate"] for t in trials]
