@@ -22,9 +22,9 @@ import numpy as np
 import reference_perception as ref
 from _common import emit, provenance, summary
 
-from milo.bev.floor import IGNORE, FloorGrid
+from milo.eval.perception import PerceptionEvalConfig, follower_for
 from milo.perception.camera import PinholeCamera
-from milo.perception.evaluate import EvalConfig, follower_for
+from milo.perception.floor import IGNORE, FloorGrid
 from milo.perception.objects import ClusterConfig, LidarObjects, sort_occupancy
 from milo.perception.segmentation import ColourSeedSegmenter
 from milo.perception.types import CameraFrame, LidarScan
@@ -87,7 +87,7 @@ def record(scenario: str, duration_s: float, seed: int = 0, camera: bool = True)
     LiDAR's only, without ``camera``)."""
     world = load_scenario(scenario)
     sensors = SimSensors(world=world, seed=seed)
-    follow = follower_for(world, EvalConfig(seed=seed))
+    follow = follower_for(world, PerceptionEvalConfig(seed=seed))
     lidar_dt, cam_dt = 1.0 / RATES.lidar_hz, 1.0 / RATES.camera_hz
     events = sorted({round(k * lidar_dt, 6) for k in range(1, int(duration_s / lidar_dt) + 1)}
                     | {round(k * cam_dt, 6) for k in range(1, int(duration_s / cam_dt) + 1)})

@@ -2,7 +2,7 @@
 numba kernels, copied verbatim below (``motion_correct`` and ``VoxelMap`` from
 ``milo/perception/voxel.py``, ``wall_bands`` and ``sort_occupancy`` from ``objects.py``,
 ``ColourSeedSegmenter`` and ``_fill_holes`` from ``segmentation.py``, ``FloorGrid`` from
-``milo/bev/floor.py``). ``bench/perception.py`` times them beside the shipped stages on the same
+``milo/perception/floor.py``). ``bench/perception.py`` times them beside the shipped stages on the same
 inputs and the tests check that both compute the same map, occupancy, objects, masks and floor.
 """
 
@@ -13,10 +13,10 @@ import math
 import cv2
 import numpy as np
 
-from milo.bev.floor import IGNORE, NOT_WALKABLE, WALKABLE, FloorConfig
 from milo.geometry import integrate_twist
 from milo.perception.camera import PinholeCamera
 from milo.perception.errors import PerceptionInputError, TimestampError
+from milo.perception.floor import IGNORE, NOT_WALKABLE, WALKABLE, FloorConfig
 from milo.perception.objects import (
     ClusterConfig,
     LidarObjects,

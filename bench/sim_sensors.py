@@ -15,7 +15,7 @@ import numpy as np
 from _common import emit, provenance, summary
 from reference_sim_sensors import ReferenceSimSensors
 
-from milo.perception.evaluate import EvalConfig, follower_for
+from milo.eval.perception import PerceptionEvalConfig, follower_for
 from milo.robot.sim_sensors import SimSensors
 from milo.world.scenario import load_scenario
 
@@ -40,7 +40,7 @@ def main() -> None:
 
     world = load_scenario(args.scenario)
     sensors = SimSensors(world=world, seed=0)
-    follow = follower_for(world, EvalConfig())
+    follow = follower_for(world, PerceptionEvalConfig())
     times = [2.0 + 0.25 * k for k in range(args.frames)]
     cam_calls = [(follow.pose(t), t) for t in times]
     lidar_calls = [(follow.pose(t), t, follow.twist(t)) for t in times]

@@ -13,7 +13,7 @@ import time
 import numpy as np
 from _common import emit, provenance, summary
 
-from milo.perception.evaluate import EvalConfig, follower_for
+from milo.eval.perception import PerceptionEvalConfig, follower_for
 from milo.perception.voxel import VoxelMap, VoxelMapConfig, motion_correct
 from milo.robot.sim_sensors import SimSensors
 from milo.world.scenario import load_scenario
@@ -47,7 +47,7 @@ def main() -> None:
 
     world = load_scenario(args.scenario)
     sensors = SimSensors(world=world, seed=0)
-    follow = follower_for(world, EvalConfig())
+    follow = follower_for(world, PerceptionEvalConfig())
     times = [0.2 * (k + 1) for k in range(args.scans)]
     poses = [follow.pose(t) for t in times]
     twists = [follow.twist(t) for t in times]

@@ -8,15 +8,15 @@ import importlib
 import sys
 
 SUBCOMMANDS: dict[str, str] = {
-    "demo": "milo.sim.demo",
+    "demo": "milo.eval.demo",
     "bench": "milo.bench",
     "train": "milo.learn.cli",
     "eval": "milo.eval.cli",
-    "perceive": "milo.perception.cli",
-    "guide": "milo.runtime.cli",
+    "perceive": "milo.eval.perceive",
+    "guide": "milo.guide",
     "calibrate": "milo.calibrate",
     "doctor": "milo.doctor",
-    "sweep": "milo.scale.cli",
+    "sweep": "milo.sweep",
 }
 """Subcommand name -> module defining ``register(subparsers)``; the module's parser sets
 ``func`` (called with the parsed arguments, returning an exit code)."""

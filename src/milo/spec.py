@@ -14,6 +14,7 @@ Conventions (robot body frame: x forward, y left, metres):
 from __future__ import annotations
 
 from enum import IntEnum
+from typing import Literal
 
 import numpy as np
 
@@ -31,6 +32,21 @@ FRAME_STACK: int = 3
 
 PALETTE_VERSION: int = 1
 """Bump whenever ``PALETTE`` or ``Label`` changes; policy files record it."""
+
+MAP_RES_M: float = 0.04
+"""Cell side of the simulator's ground map (``milo.world.raster``): 4 cm, finer than the robot's
+10 cm voxels; 2 cm costs 4x the memory and ~2 ms more per simulator reset for no visible
+difference at the 4 m viewport."""
+
+WALL_THICKNESS_M: float = 0.10
+"""Thickness the simulator draws a wall with (one LiDAR voxel), from the path's edge outward."""
+
+WALL_BAND_M: float = max(1, round(WALL_THICKNESS_M / MAP_RES_M)) * MAP_RES_M
+"""Thickness of a wall in a BEV: whole ground-map cells of ``WALL_THICKNESS_M``. The onboard fusion
+paints the band behind an observed wall surface this thick, so a wall looks the same in both BEVs."""
+
+DpadButton = Literal["center", "up", "down", "left", "right"]
+"""The handler's D-pad: centre = pause / resume, up / down = speed, left / right = turn request."""
 
 
 class Label(IntEnum):

@@ -134,7 +134,7 @@ def test_unknown_controller_and_missing_policy(tmp_path: Path) -> None:
     ("paths: [{kind: spline, points: [[0, 0], [5, 0]], width_m: 1.0}]\nstart: [1, 0, 0]\n",
      r"key 'paths\[0\].kind': expected one of"),
     ("paths: [{kind: polyline, points: [[0, 0], [5, 0]], width_m: -1}]\nstart: [1, 0, 0]\n",
-     r"key 'paths\[0\].width_m': expected a positive number"),
+     r"key 'paths\[0\].width_m': expected a path width"),
     ("paths: [{kind: polyline, points: [[0, 0], [5, 0]], width_m: 1}]\nstart: [1, 0, 0]\nspeed: 2\n",
      "key 'speed'"),
 ])
@@ -171,15 +171,20 @@ def test_shipped_scenarios_are_plausible(path: Path) -> None:
 
 
 def test_final_sample_uses_the_pedestrians_of_the_ending_episode() -> None:
-    from milo.eval.runner import _pedestrians_at
-
-    env = make_vec_env(2, seed=0, scenario="corridor_oncoming", autoreset=False)
-    env.reset(seed=0)
-    tracks = (env.ped_times.copy(), env.ped_xy.copy(), env.ped_len.copy(), env.ped_radius.copy())
+    """The step that ends an episode reports where its pedestrians were, not the next episode's."""
+    world = world_from_dict({"paths": [{"kind": "polyline", "points": [[0, 0], [22, 0]], "width_m": 2.4}],
+                             "pedestrians": [{"route": [[21.5, 0.55], [0, 0.55]], "speed_mps": 1.1}],
+                             "start": [1.0, 0.0, 0.0], "goal": {"center": [20.0, 0.0]}, "time_limit_s": 3})
+    ended = make_vec_env(1, seed=0, scenario=world, autoreset=True)
+    kept = make_vec_env(1, seed=0, scenario=world, autoreset=False)
+    ended.reset(seed=0)
+    kept.reset(seed=0)
     for _ in range(12):
-        env.step(np.zeros((2, 3), np.float32))
-    assert (env.peds[1, :, 2] > 0).any()
-    np.testing.assert_allclose(_pedestrians_at(1, float(env.t_s[1]), tracks), env.peds[1], atol=1e-9)
+        _, _, _, truncated, info = ended.step(np.zeros((1, 3), np.float32))
+        kept.step(np.zeros((1, 3), np.float32))
+    assert truncated[0] and (kept.peds[0, :, 2] > 0).all()
+    np.testing.assert_array_equal(info["pedestrians"][0], kept.peds[0])
+    assert not np.array_equal(ended.peds[0], kept.peds[0]), "the autoreset moved them back"
 
 
 def test_costmap_camera_sees_obstacles_as_not_floor() -> None:

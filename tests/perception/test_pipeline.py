@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from milo.cli import main
+from milo.eval.perception import PerceptionEvalConfig, iou, run_scenario
 from milo.perception.errors import TimestampError
-from milo.perception.evaluate import EvalConfig, iou, run_scenario
 from milo.perception.pipeline import PerceptionPipeline
 from milo.perception.types import HandleReading, LidarScan
 from milo.spec import Label
@@ -18,7 +18,7 @@ from milo.spec import Label
 
 @pytest.fixture(scope="module")
 def short_run(demo_world):
-    return run_scenario(demo_world, config=EvalConfig(duration_s=2.5, warmup_s=1.5))
+    return run_scenario(demo_world, config=PerceptionEvalConfig(duration_s=2.5, warmup_s=1.5))
 
 
 def test_closed_loop_bev_matches_the_simulator(short_run):

@@ -1,3 +1,4 @@
-"""The BEV: drawing primitives shared with the simulator (``draw``), the floor layer accumulated
-from camera masks (``floor``), painting odom-frame shapes (``paint``) and the fusion of every
-perception layer in paint order (``fusion``)."""
+"""The BEV's drawing library, below both the simulator and the onboard perception: the primitives
+(``draw``) the simulator's renderer and the fusion share, so a shape covers the same pixels in both,
+and painting odom-frame shapes into a robot's BEV (``paint``). What is painted, and the fusion of
+the perception layers, is ``milo.perception`` (``floor``, ``fusion``, ``pipeline``)."""

@@ -21,8 +21,8 @@ from milo.eval.scene import SceneGeometry
 from milo.nav.controller import PolicyNav, TurnRequest
 from milo.nav.costmap import CostmapConfig, CostmapPlanner, CostmapTracker
 from milo.nav.turns import GuidedView, JunctionGuideConfig
-from milo.sim import kernels
-from milo.spec import Label, metres_per_px
+from milo.sim.truth import GroundTruthMap, true_labels
+from milo.spec import Label
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -141,15 +141,9 @@ class CostmapController:
         true ground, gaps included; walls, obstacles and pedestrians are not floor."""
         cfg = self.planner.config
         scene = ctx.scene
-        labels = np.empty((cfg.size_px, cfg.size_px), dtype=np.uint8)
-        obstacles = scene.obstacles if len(scene.obstacles) else np.zeros((1, 6))
-        peds = np.asarray(ctx.peds, dtype=np.float64).reshape(-1, 3)
-        kernels.render_labels(
-            labels, scene.grid, scene.origin[0], scene.origin[1], scene.res_m, kernels.TRUE_GROUND_LUT,
-            ctx.pose[0], ctx.pose[1], ctx.pose[2], metres_per_px(cfg.viewport_m, cfg.size_px),
-            obstacles, len(scene.obstacles), peds if len(peds) else np.zeros((1, 3)), np.zeros(3), ctx.pose,
-            0.0, 0.0, False,
-        )
+        truth = GroundTruthMap(grid=scene.grid, origin_xy_m=scene.origin, res_m=scene.res_m, obstacles=scene.obstacles)
+        labels = true_labels(truth, ctx.pose, pedestrians=ctx.peds, viewport_m=cfg.viewport_m, size_px=cfg.size_px,
+                             draw_agents=False)
         return labels == Label.WALKABLE
 
     def command(self, obs: np.ndarray, ctxs: list[StepContext]) -> np.ndarray:

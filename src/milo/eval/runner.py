@@ -44,6 +44,7 @@ from milo.rates import RATES
 from milo.runtime.dpad import DpadStateMachine, Transition
 from milo.sim.env import BatchedGuideDogEnv, make_vec_env
 from milo.sim.rewards import COLLISION_TERMS
+from milo.sim.truth import ground_truth_map
 from milo.world.model import World
 
 if TYPE_CHECKING:
@@ -163,9 +164,8 @@ def run_batch(controller: Controller, env: BatchedGuideDogEnv, cfg: EvalConfig, 
     if cfg.speed_mps is not None:
         env.set_speed(cfg.speed_mps)
     controller.reset(n)
-    scenes = [SceneGeometry(env.grids[e].copy(), env.grid_origins[e].copy(), env.cfg.map_res_m,
-                            env.obstacles[e, : env.n_obstacles[e]].copy(), env.cfg.geometry, cfg.lidar)
-              for e in range(n)]
+    truths = [ground_truth_map(env, e) for e in range(n)]
+    scenes = [SceneGeometry(t.grid, t.origin_xy_m, t.res_m, t.obstacles, env.cfg.geometry, cfg.lidar) for t in truths]
     traces = [EpisodeTrace(dt_s=env.cfg.dt_s) for _ in range(n)]
     records: list[dict | None] = [None] * n
     flags = env.reward_features()[0].astype(bool)

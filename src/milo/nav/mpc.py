@@ -24,7 +24,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 
@@ -219,15 +219,28 @@ class BevMPC:
         return self.choose(own), regret.astype(np.float32)
 
 
-class SimBevMPC:
-    """``BevMPC`` driving a ``BatchedGuideDogEnv``: the env gives what the robot would measure
-    (speed request, handle offset, previous command); the evaluation's and imitation's actor."""
+class MeasuredState(Protocol):
+    """What ``SimBevMPC`` reads of the batch it drives each step: what a robot would measure. The
+    simulator's ``BatchedGuideDogEnv`` is one."""
 
-    def __init__(self, env: Any = None, config: BevMPCConfig | None = None) -> None:
+    speed_mps: np.ndarray
+    """(N,) the walking speed requested of each env, m/s."""
+    handler_body: np.ndarray
+    """(N, 2) each handler's body-frame position (what the handle's encoders give)."""
+    prev_actions: np.ndarray
+    """(N, 3) each env's previous normalised action."""
+
+
+class SimBevMPC:
+    """``BevMPC`` driving a batch of envs: the batch gives what the robot would measure
+    (``MeasuredState``: speed request, handle offset, previous command); the evaluation's and
+    imitation's actor."""
+
+    def __init__(self, env: MeasuredState | None = None, config: BevMPCConfig | None = None) -> None:
         self.env = env
         self.planner = BevMPC(config)
 
-    def attach(self, env: Any) -> None:
+    def attach(self, env: MeasuredState) -> None:
         """Drive ``env`` from now on (``milo.learn.evaluate`` attaches the env it builds)."""
         self.env = env
 

@@ -8,7 +8,7 @@ surface points better.
 
 LiDAR sees surfaces, the BEV draws solids: a wall cell becomes a band one voxel thick starting
 at the observed surface and extending away from the robot, the same convention as the
-simulator's walls (drawn from the path edge outward, ``SIM_WALL_THICKNESS_M`` thick).
+simulator's walls (drawn from the path edge outward, ``milo.spec.WALL_BAND_M`` thick).
 """
 
 from __future__ import annotations
@@ -24,10 +24,7 @@ from numba import njit
 
 from milo.geometry import world_to_body
 from milo.perception.voxel import Occupancy
-from milo.world.raster import MAP_RES_M, WALL_THICKNESS_M
-
-SIM_WALL_THICKNESS_M = max(1, round(WALL_THICKNESS_M / MAP_RES_M)) * MAP_RES_M
-"""Wall thickness the simulator's raster really draws (whole 4 cm map cells)."""
+from milo.spec import WALL_BAND_M
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,7 +38,7 @@ class ClusterConfig:
     bench seen from two sides; a wall seen now is a thin line)."""
     object_min_thickness_m: float = 0.25
     """See ``object_max_extent_m``."""
-    wall_thickness_m: float = SIM_WALL_THICKNESS_M
+    wall_thickness_m: float = WALL_BAND_M
     """Thickness of the band painted behind an observed wall surface (as thick as the simulator draws walls)."""
     pedestrian_min_height_m: float = 1.3
     """Pedestrian clusters reach at least this high above the ground."""

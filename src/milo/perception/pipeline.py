@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from milo.bev.floor import IGNORE, WALKABLE, FloorConfig, FloorGrid
-from milo.bev.fusion import fuse
 from milo.geometry import GO2, RobotGeometry, world_to_body
 from milo.perception.depth import DepthCalibration, DepthEstimator, calibrate_depth, depth_pedestrian
 from milo.perception.detection import PERSON, Detection, Detector, floor_projection_pedestrian, link_detections
 from milo.perception.errors import PerceptionInputError, TimestampError
+from milo.perception.floor import IGNORE, WALKABLE, FloorConfig, FloorGrid
+from milo.perception.fusion import fuse
 from milo.perception.handle import HandleCalibration, HandlerEstimate, estimate_handler
 from milo.perception.objects import ClusterConfig, LidarObjects, PedestrianEstimate, sort_occupancy
 from milo.perception.segmentation import ColourSeedSegmenter, SegmentationResult, WalkableSegmenter

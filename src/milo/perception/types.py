@@ -15,7 +15,7 @@ import numpy as np
 
 from milo.perception.camera import PinholeCamera
 from milo.perception.errors import PerceptionInputError
-from milo.world.model import DpadButton
+from milo.spec import DpadButton
 
 MAX_LIDAR_POINTS = 2_000_000
 """Most points one sweep may hold (a 128-beam spinning LiDAR gives ~260 k, the Go2's L1 ~21 k a second)."""

@@ -350,7 +350,7 @@ class Go2Backend(RobotBackend):
     def _load_camera(self) -> None:
         if self.config.camera != "rectified" or self._calibration is not None:
             return
-        from milo.calibrate import CalibrationError, load_camera_calibration
+        from milo.perception.calibration import CalibrationError, load_camera_calibration
 
         path = self.config.camera_calibration or os.environ.get(CAMERA_CALIBRATION_ENV) or DEFAULT_CAMERA_CALIBRATION
         try:

@@ -46,6 +46,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Protocol
 
+from milo.errors import yaml_problem
 from milo.perception.types import DpadPress, HandleReading
 from milo.robot.base import BackendError, Clock, RealClock
 from milo.world.model import DpadButton
@@ -241,8 +242,10 @@ class HandleDeviceCalibration:
             data = yaml.safe_load(p.read_text())
         except FileNotFoundError:
             raise HandleError(f"no handle calibration at {p}: run `milo calibrate handle --handle-port PORT`") from None
-        except (OSError, yaml.YAMLError) as e:
+        except OSError as e:
             raise HandleError(f"handle calibration {p}: cannot read it ({e})") from e
+        except yaml.YAMLError as e:
+            raise HandleError(f"handle calibration {p}: not YAML ({yaml_problem(e)})") from e
         known = {f.name for f in fields(cls)}
         if not isinstance(data, dict) or set(data) - known:
             extra = sorted(set(data) - known) if isinstance(data, dict) else type(data).__name__

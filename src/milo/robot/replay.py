@@ -24,7 +24,7 @@ from typing import Any
 
 from milo.perception.types import DpadPress
 from milo.robot.base import BackendError, BackendHealth, RealClock, RobotBackend, SimClock
-from milo.runtime.recording import Lazy, Recording, read_recording
+from milo.robot.recording import Lazy, Recording, read_recording
 
 _STREAMS = ("odometry", "handle", "lidar", "camera", "dpad")
 """Replayed streams; messages with equal stamps come out in this order."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +29,8 @@ from milo.perception.types import DpadPress, Odometry
 from milo.rates import RATES
 from milo.robot.base import BackendError, BackendHealth, RealClock, RobotBackend, SimClock
 from milo.robot.sim_sensors import LidarConfig, SceneConfig, SimSensors
-from milo.spec import BEV_SIZE_PX, metres_per_px
+from milo.sim.truth import GroundTruthMap, ground_truth_map, true_labels
+from milo.spec import BEV_SIZE_PX
 from milo.world.model import DpadButton, World
 
 SIM_ACTUATOR = VelocityLimits(forward_action_scale_mps=2.0, max_lateral_mps=2.5, max_yaw_radps=1.0)
@@ -101,17 +102,6 @@ class TruthSample:
     goal_reached: bool
     twist: np.ndarray
     """(3,) the body twist the robot actually moved with."""
-
-
-class GroundTruthMap(NamedTuple):
-    """The episode's static world as the simulator holds it."""
-
-    grid: np.ndarray
-    """(H, W) uint8 labels (``milo.spec.Label``)."""
-    origin_xy_m: np.ndarray
-    res_m: float
-    obstacles: np.ndarray
-    """(O, 6) rows kind, cx, cy, yaw, a, b (``milo.sim.env.obstacle_rows``)."""
 
 
 def _approach(current: float, target: float, accel: float, decel: float, dt: float) -> float:
@@ -304,28 +294,15 @@ class SimBackend(RobotBackend):
 
     def ground_truth_map(self) -> GroundTruthMap:
         """The static world (walls, walkable ground, obstacles) for scoring the run."""
-        env = self.env
-        return GroundTruthMap(grid=env.grids[0].copy(), origin_xy_m=env.grid_origins[0].copy(), res_m=env.cfg.map_res_m,
-                              obstacles=env.obstacles[0, : env.n_obstacles[0]].copy())
+        return ground_truth_map(self.env, 0)
 
     def true_bev(self, pose: np.ndarray, viewport_m: float, size_px: int = BEV_SIZE_PX) -> np.ndarray:
         """(size_px, size_px) BEV labels of the simulator's state now (true ground, no segmentation gaps)
         for a robot at ``pose``: what perfect perception would give (diagnostics, ``milo guide --perception
         oracle``)."""
-        from milo.sim import kernels
-
-        env = self.env
-        labels = np.empty((size_px, size_px), dtype=np.uint8)
-        pose = np.asarray(pose, dtype=np.float64)
-        n_obs = int(env.n_obstacles[0])
-        peds = self._pedestrians()
-        g = env.cfg.geometry
-        kernels.render_labels(
-            labels, env.grids[0], env.grid_origins[0, 0], env.grid_origins[0, 1], env.cfg.map_res_m,
-            kernels.TRUE_GROUND_LUT, pose[0], pose[1], pose[2], metres_per_px(viewport_m, size_px),
-            env.obstacles[0] if n_obs else np.zeros((1, 6)), n_obs, peds if len(peds) else np.zeros((1, 3)),
-            env.handlers[0].copy(), pose, g.half_length_m, g.half_width_m, True)
-        return labels
+        return true_labels(ground_truth_map(self.env, 0), pose, pedestrians=self._pedestrians(),
+                           handler=self.env.handlers[0].copy(), viewport_m=viewport_m, size_px=size_px,
+                           geometry=self.env.cfg.geometry)
 
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name, "world": self.world.name, "seed": self.seed, "episode": self.episode,

@@ -26,7 +26,7 @@ encodes and writes. A full queue drops the message and counts it, so recording n
 callers must not mutate the arrays they hand over (sensor messages are immutable by contract; the
 BEV labels are copied). The file is chunked (zstd-compressed with ``compress=True``) and a chunk is
 closed and handed to the OS every ``flush_interval_s``, so a process killed mid-run loses at most that
-much plus the queue's content (see ``milo.runtime.recording`` for reading and repairing such a file);
+much plus the queue's content (see ``milo.robot.recording`` for reading and repairing such a file);
 only ``close`` fsyncs, so a power cut may lose what the OS had not yet written. Non-finite floats are written
 as JSON's NaN/Infinity extension: Python reads them back; strict viewers reject those messages.
 """
@@ -55,20 +55,12 @@ from mcap.writer import CompressionType, Writer
 from milo import spec
 from milo.perception.camera import PinholeCamera
 from milo.perception.types import CameraFrame, DpadPress, HandleReading, LidarScan, Odometry
+from milo.robot.recording import FORMAT, LIDAR_DTYPE, LOG_LEVELS, METADATA_NAME  # the format, defined with its reader
 
 log = logging.getLogger(__name__)
 
-FORMAT = "milo.recording/1"
-"""Format version in the ``milo`` metadata record; bump when a topic's meaning changes."""
-METADATA_NAME = "milo"
-"""Name of the MCAP metadata record holding the format and the run's config."""
-
-LOG_LEVELS: dict[str, int] = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
-"""``event`` levels -> foxglove.LogLevel values."""
-
 LIDAR_FIELDS = [{"name": n, "offset": 4 * i, "type": 7} for i, n in enumerate(("x", "y", "z", "dt"))]
 """foxglove.PackedElementField list of a LiDAR point: four little-endian float32 (type 7)."""
-LIDAR_DTYPE = np.dtype("<f4")
 _PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1] + (
     [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE] if hasattr(cv2, "IMWRITE_PNG_FILTER") else [])
 """Fast PNG for BEVs (flat colour areas): no row filter (OpenCV >= 4.10) is 5x faster and no larger."""

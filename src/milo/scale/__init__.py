@@ -1,5 +1,5 @@
-"""Scale out: evaluation episodes as Ray tasks and training sweeps with Ray Tune (the ``[scale]`` extra).
-
-``executor`` runs independent pieces of work here or on Ray; ``sweep`` is ``milo sweep``. Ray is
-imported only when one of them is asked for (docs/scale.md).
+"""Scale out: independent pieces of work (evaluation episodes, validations) here or as Ray tasks
+(``executor``, the ``[scale]`` extra), below ``milo.eval`` and ``milo.learn``, which fan their jobs out
+on it. Training sweeps on Ray Tune are ``milo.learn.sweep`` (``milo sweep``, ``milo.sweep``). Ray is
+imported only when asked for (docs/scale.md).
 """

@@ -38,12 +38,12 @@ from milo.geometry import (
     world_to_body,
 )
 from milo.rates import RATES
-from milo.sim import kernels
 from milo.sim.backends import get_backend
 from milo.sim.generate import WorldGenConfig, generate_world
 from milo.sim.handler import HandlerFollowConfig, follow_handlers, settle_handlers
 from milo.sim.noise import gap_bank
 from milo.sim.rewards import COLLISION_TERMS, SERIOUS_COLLISIONS, RewardConfig, reward_terms, weigh
+from milo.sim.truth import GroundTruthMap, true_labels
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, FRAME_STACK, check_viewport, metres_per_px
 from milo.world.model import Obstacle, PedestrianTrack, World
 from milo.world.raster import MAP_RES_M, draw_paths, rasterize
@@ -292,6 +292,7 @@ class BatchedGuideDogEnv:
         n = num_envs
         self.worlds: list[World] = [self.scenario] * n if self.scenario is not None else []
         self.poses = np.zeros((n, 3))
+        """(N, 3) each robot's pose now (x, y, yaw); read it, the env alone writes it."""
         self.t_s = np.zeros(n)
         self.steps = np.zeros(n, dtype=np.int64)
         self.prev_actions = np.zeros((n, ACTION_DIM), dtype=np.float32)
@@ -307,6 +308,7 @@ class BatchedGuideDogEnv:
         self._handler_goal = np.zeros((n, 2))
         self._follow = self.cfg.handler_model == "follow"
         self.handlers = np.zeros((n, 3))
+        """(N, 3) each handler's circle now: x, y, radius."""
         self.goals = np.full((n, 3), np.nan)
         self.obstacles = np.zeros((n, 1, 6))
         self.n_obstacles = np.zeros(n, dtype=np.int64)
@@ -315,6 +317,8 @@ class BatchedGuideDogEnv:
         self.ped_len = np.zeros((n, 1), dtype=np.int64)
         self.ped_radius = np.zeros((n, 1))
         self.peds = np.zeros((n, 1, 3))
+        """(N, P, 3) every pedestrian now, where the simulator has it (``milo.world.tracks``, with the
+        episode's timing shift and give-way offsets): x, y, radius (0: absent)."""
         self.ped_heading = np.zeros((n, 1, 2))
         self.ped_lateral = np.zeros((n, 1))
         """Sideways shift of each pedestrian from its route (``PedestrianAvoidance``), metres."""
@@ -778,19 +782,13 @@ def render_world(
     """(H, W) BEV labels of one instant of ``world``, without gaps: the ground truth that the
     onboard fusion is compared against. ``handler_xy`` None leaves the handler out."""
     raster = rasterize(world)
-    obstacles = obstacle_rows(world.obstacles)
-    peds = np.zeros((max(1, len(world.pedestrians)), 3))
+    truth = GroundTruthMap(grid=raster.labels, origin_xy_m=np.asarray(raster.origin_xy_m), res_m=raster.res_m,
+                           obstacles=obstacle_rows(world.obstacles))
+    peds = np.zeros((len(world.pedestrians), 3))
     for k, tr in enumerate(world.pedestrians):
         p = tr.position(t_s)
         if p is not None:
             peds[k] = (p[0], p[1], tr.radius_m)
-    handler = np.array([0.0, 0.0, 0.0]) if handler_xy is None else np.array([*handler_xy, geometry.handler_radius_m])
-    labels = np.empty((size_px, size_px), dtype=np.uint8)
-    pose = np.asarray(pose, dtype=np.float64)
-    kernels.render_labels(
-        labels, raster.labels, raster.origin_xy_m[0], raster.origin_xy_m[1], raster.res_m,
-        kernels.TRUE_GROUND_LUT, pose[0], pose[1], pose[2],
-        metres_per_px(viewport_m, size_px), obstacles, len(world.obstacles), peds, handler, pose,
-        geometry.half_length_m, geometry.half_width_m, True,
-    )
-    return labels
+    handler = None if handler_xy is None else np.array([*handler_xy, geometry.handler_radius_m])
+    return true_labels(truth, pose, pedestrians=peds, handler=handler, viewport_m=viewport_m, size_px=size_px,
+                       geometry=geometry)

@@ -13,12 +13,12 @@ from typing import Literal
 import numpy as np
 
 from milo.geometry import bezier  # the curve's home; still importable from here
+from milo.spec import DpadButton  # the D-pad's home; still importable from here
 from milo.world.tracks import track_positions
 
 PathKind = Literal["bezier", "polyline"]
 WallSides = Literal["none", "left", "right", "both"]
 HandlerSide = Literal["left", "right"]
-DpadButton = Literal["center", "up", "down", "left", "right"]
 
 PATH_SAMPLE_STEP_M = 0.1
 """Spacing of the sampled centre line of a path."""

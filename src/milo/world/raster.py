@@ -7,15 +7,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from milo.spec import Label
+from milo.spec import MAP_RES_M, WALL_THICKNESS_M, Label  # the contract's values, importable from here too
 from milo.world.model import Path, World, polyline_normals
-
-MAP_RES_M = 0.04
-"""Default map resolution: 4 cm, finer than the robot's 10 cm voxels; 2 cm costs 4x the memory
-and ~2 ms more per simulator reset for no visible difference at the 4 m viewport."""
-
-WALL_THICKNESS_M = 0.10
-"""Drawn wall thickness (one LiDAR voxel)."""
 
 DRAW_STEP_M = 0.25
 """Centre-line spacing used for drawing: finer changes nothing visible, coarser shows facets."""

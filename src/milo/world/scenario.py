@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import yaml
 
+from milo.errors import yaml_problem
 from milo.geometry import GO2, handle_to_handler_body
 from milo.spec import Label
 from milo.world.model import DpadEvent, Goal, HandlerSpec, Obstacle, Path, PedestrianTrack, World
@@ -392,15 +393,6 @@ def check_world(world: World, source: str = "<world>", raster: MapRaster | None 
     return raster
 
 
-def _yaml_error(e: yaml.YAMLError) -> str:
-    """A YAML error on one line: where, and what the parser expected."""
-    mark = getattr(e, "problem_mark", None)
-    problem = getattr(e, "problem", None)
-    if mark is not None and problem:
-        return f"line {mark.line + 1}, column {mark.column + 1}: {problem}"
-    return " ".join(str(e).split())
-
-
 def load_scenario(path: str | FsPath, check: bool = True) -> World:
     """Load one scenario YAML file; a name without a folder is looked up in the shipped library."""
     p = FsPath(path)
@@ -424,7 +416,7 @@ def load_scenario(path: str | FsPath, check: bool = True) -> World:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{p}: not valid YAML ({_yaml_error(e)})") from e
+        raise ScenarioError(f"{p}: not valid YAML ({yaml_problem(e)})") from e
     except RecursionError as e:
         raise ScenarioError(f"{p}: expected a scenario mapping, got YAML nested too deeply to read") from e
     return world_from_dict(data, str(p), p.parent, check=check)

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from milo.bev.floor import NOT_WALKABLE, UNSEEN, WALKABLE, FloorGrid
-from milo.bev.fusion import fuse
 from milo.geometry import body_to_world
 from milo.perception.camera import PinholeCamera
 from milo.perception.errors import PerceptionInputError, TimestampError
+from milo.perception.floor import NOT_WALKABLE, UNSEEN, WALKABLE, FloorGrid
+from milo.perception.fusion import fuse
 from milo.perception.handle import HandlerEstimate
 from milo.perception.objects import ObjectEstimate, PedestrianEstimate
 from milo.sim import render_world

@@ -11,9 +11,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from milo.bev.floor import WALKABLE
 from milo.bev.paint import empty_bev, paint_boxes, paint_discs
 from milo.geometry import GO2, RobotGeometry, body_to_world
+from milo.perception.floor import WALKABLE
 from milo.perception.handle import HandlerEstimate
 from milo.perception.objects import ObjectEstimate, PedestrianEstimate
 from milo.spec import BEV_SIZE_PX, DEFAULT_VIEWPORT_M, Label, check_viewport

@@ -1,4 +1,5 @@
-"""``milo guide`` (the onboard stack driving a robot backend) and ``milo replay`` (a recording through it).
+"""``milo guide`` (the onboard stack driving a robot backend) and ``milo replay`` (a recording through it):
+commands on top of ``milo.runtime`` and ``milo.eval`` (a run is scored as ``milo eval`` scores episodes).
 
 Exit codes: 0 when every episode ran to its end (whatever its outcome and whatever was injected),
 2 for bad input (found before the robot moves), 1 when the runtime itself failed.

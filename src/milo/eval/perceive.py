@@ -64,13 +64,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _perceive(args: argparse.Namespace, world: World) -> int:
-    from milo.perception.evaluate import EvalConfig, run_scenario
+    from milo.eval.perception import PerceptionEvalConfig, run_scenario
     from milo.perception.models import build_pipeline
     from milo.perception.pictures import write_stage_pictures
 
     pipe = build_pipeline(segmenter=args.segmenter, detector=args.detector, depth=args.depth,
                           allow_download=args.allow_download)
-    cfg = EvalConfig(duration_s=args.duration_s, warmup_s=args.warmup_s, seed=args.seed)
+    cfg = PerceptionEvalConfig(duration_s=args.duration_s, warmup_s=args.warmup_s, seed=args.seed)
     picture_t = args.picture_at_s if args.picture_at_s is not None else args.duration_s
     written: list[str] = []
 

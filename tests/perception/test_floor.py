@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from milo.bev.floor import ANGLE_TOLERANCE_RAD, IGNORE, FloorGrid, _bearing
 from milo.perception.camera import PinholeCamera
+from milo.perception.floor import ANGLE_TOLERANCE_RAD, IGNORE, FloorGrid, _bearing
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import perception as bench

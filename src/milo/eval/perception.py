@@ -34,8 +34,9 @@ LAYERS: dict[str, tuple[Label, ...]] = {
 
 
 @dataclass(frozen=True, kw_only=True)
-class EvalConfig:
-    """What to drive and how to score it."""
+class PerceptionEvalConfig:
+    """What ``milo perceive`` drives and how it scores the BEV (``milo eval``'s episodes are
+    ``milo.eval.runner.EvalConfig``)."""
 
     duration_s: float = 8.0
     """Simulated time driven."""
@@ -50,6 +51,10 @@ class EvalConfig:
     """Distance along the path from its point nearest the scenario start."""
     seed: int = 0
     """Sensor noise seed."""
+
+
+EvalConfig = PerceptionEvalConfig
+"""The old name, kept while callers move (two ``EvalConfig`` classes meant two things)."""
 
 
 def iou(pred: np.ndarray, truth: np.ndarray, labels: tuple[Label, ...]) -> float | None:
@@ -94,7 +99,7 @@ class PathFollower:
         return np.array([self.speed_mps if t_s * self.speed_mps + self.s0_m < self._s[-1] else 0.0, 0.0, wz])
 
 
-def follower_for(world: World, config: EvalConfig) -> PathFollower:
+def follower_for(world: World, config: PerceptionEvalConfig) -> PathFollower:
     """The robot's drive for a scenario: its first path from the point nearest the start."""
     line = world.paths[0].centerline()
     k = int(np.argmin(np.linalg.norm(line - np.asarray(world.start[:2]), axis=1)))
@@ -104,7 +109,7 @@ def follower_for(world: World, config: EvalConfig) -> PathFollower:
 
 
 def score(fused: FusedBev, truth: np.ndarray, pose: np.ndarray, peds_true: list[np.ndarray],
-          handler_true_xy: np.ndarray, config: EvalConfig) -> dict[str, Any]:
+          handler_true_xy: np.ndarray, config: PerceptionEvalConfig) -> dict[str, Any]:
     """Per-layer IoU, pedestrian and handler errors of one BEV against the simulator's."""
     out: dict[str, Any] = {name: iou(fused.labels, truth, labels) for name, labels in LAYERS.items()}
     errors = []
@@ -128,7 +133,7 @@ def score(fused: FusedBev, truth: np.ndarray, pose: np.ndarray, peds_true: list[
     return out
 
 
-def run_scenario(world: World, pipeline: PerceptionPipeline | None = None, config: EvalConfig | None = None,
+def run_scenario(world: World, pipeline: PerceptionPipeline | None = None, config: PerceptionEvalConfig | None = None,
                  on_frame: Any = None) -> dict[str, Any]:
     """Drive ``world`` and score every BEV; ``on_frame(t, pose, sensors, pipeline, fused, truth)`` sees each.
 
@@ -136,7 +141,7 @@ def run_scenario(world: World, pipeline: PerceptionPipeline | None = None, confi
     """
     from milo.sim import render_world
 
-    cfg = config or EvalConfig()
+    cfg = config or PerceptionEvalConfig()
     pipe = pipeline or PerceptionPipeline()
     sensors = SimSensors(world=world, seed=cfg.seed)
     follow = follower_for(world, cfg)

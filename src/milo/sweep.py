@@ -1,5 +1,5 @@
 """``milo sweep CONFIG.yaml``: a grid or random search over training and teacher settings on Ray
-Tune, each trial in its own folder, then a results table and a plot (``milo.scale.sweep``).
+Tune, each trial in its own folder, then a results table and a plot (``milo.learn.sweep``).
 
     milo sweep sweeps/v10_teacher.yaml --workers 2              # the v10 card's teacher sweep
     milo sweep my_sweep.yaml --resume                           # continue an interrupted sweep
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("sweep", help="grid or random search over training / teacher settings with Ray Tune",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("config", type=Path, metavar="CONFIG.yaml", help="the sweep file (format: milo.scale.sweep)")
+    p.add_argument("config", type=Path, metavar="CONFIG.yaml", help="the sweep file (format: milo.learn.sweep)")
     p.add_argument("--out", type=Path, default=Path("runs/sweeps"),
                    help="folder of sweeps (default %(default)s; on a cluster, storage every node shares)")
     p.add_argument("--resume", action="store_true", help="continue the sweep of this name in --out")
@@ -31,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from milo.learn.sweep import SweepConfigError, load_sweep, results_table, run_sweep, sweep_folder
     from milo.scale.executor import RayConfig, RayExecutor, ScaleError
-    from milo.scale.sweep import SweepConfigError, load_sweep, results_table, run_sweep, sweep_folder
 
     try:
         cfg = load_sweep(args.config)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import imageio.v2 as imageio
 
 from milo.cli import main
-from milo.sim import TERMS, demo
-from milo.sim.demo import contact_text, legend_strip, run_demo, verdict_text
+from milo.eval import demo
+from milo.eval.demo import contact_text, legend_strip, run_demo, verdict_text
+from milo.sim import TERMS
 from milo.spec import PALETTE
 
 
