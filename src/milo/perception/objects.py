@@ -40,6 +40,9 @@ class ClusterConfig:
     """See ``object_max_extent_m``."""
     wall_thickness_m: float = WALL_BAND_M
     """Thickness of the band painted behind an observed wall surface (as thick as the simulator draws walls)."""
+    disc_residual_ratio: float = 0.5
+    """An object is a disc only where its circle fits at most this share of the rectangle's residual (a
+    rectangle's corner seen from its diagonal fits a circle almost as well as its own box)."""
     pedestrian_min_height_m: float = 1.3
     """Pedestrian clusters reach at least this high above the ground."""
     pedestrian_max_extent_m: float = 0.8
@@ -152,7 +155,7 @@ def fit_footprint(xy: np.ndarray, robot_xy: np.ndarray, config: ClusterConfig) -
     if len(xy) >= 4:
         cc, r, circ_res = fit_circle(xy)
         facing = (cc - robot_xy) @ (cc - robot_xy) > (xy.mean(axis=0) - robot_xy) @ (xy.mean(axis=0) - robot_xy)
-        if 0.05 < r < 0.8 and facing and circ_res < rect_res:
+        if 0.05 < r < 0.8 and facing and circ_res < config.disc_residual_ratio * rect_res:
             return ObjectEstimate(shape="disc", center_xy_m=(float(cc[0]), float(cc[1])), radius_m=r, points_xy_m=xy)
     return ObjectEstimate(shape="box", center_xy_m=(float(centre[0]), float(centre[1])), yaw_rad=yaw,
                           half_size_m=(a, b), points_xy_m=xy)
