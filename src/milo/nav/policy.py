@@ -55,6 +55,9 @@ class PolicyMetadata:
             data = json.loads(text)
         except json.JSONDecodeError as e:
             raise PolicyFileError(f"{source}: metadata {METADATA_FILE} is not valid JSON ({e})") from e
+        if not isinstance(data, dict):
+            raise PolicyFileError(f"{source}: metadata {METADATA_FILE} is a JSON {type(data).__name__}; "
+                                  "expected an object of the policy's fields")
         known = {f.name for f in dataclasses.fields(cls)}
         missing = known - set(data) - {"extra"}
         if missing:
