@@ -16,6 +16,7 @@ run is one policy call alone on an idle loop (torch at 1 thread), against the po
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 from _common import emit, provenance, summary
+from mcap.reader import make_reader
 
 from milo.nav.controller import PolicyNav
 from milo.nav.policy import find_default_policy
@@ -102,8 +104,19 @@ def _fast_run(scenario: str, seconds: float, policy: Path, record_path: Path | N
     if rec is not None:
         rec.close()
     return {"sim_s": result.duration_s, "wall_s": time.perf_counter() - w0, "cpu_s": _cpu_s() - cpu0,
+            "loops_cpu_s": sum(s["cpu_s"] for s in result.stats.values()),
+            "writer_cpu_s": _writer_cpu_s(record_path) if record_path is not None else None,
             "realtime_factor": result.duration_s / result.wall_s,
             "file_mb": record_path.stat().st_size / 1e6 if record_path is not None else None}
+
+
+def _writer_cpu_s(path: Path) -> float:
+    """The recorder thread's CPU time, from the ``/recorder/stats`` message it writes last."""
+    with path.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/recorder/stats"]):
+            if channel.topic == "/recorder/stats":
+                return float(json.loads(message.data)["writer_cpu_s"])
+    raise RuntimeError(f"{path}: no /recorder/stats message")
 
 
 def fast(scenario: str, seconds: float, policy: Path, record_dir: Path, repeats: int) -> dict:
@@ -116,10 +129,15 @@ def fast(scenario: str, seconds: float, policy: Path, record_dir: Path, repeats:
         runs["without_recording"].append(_fast_run(scenario, seconds, policy, None))
         runs["with_recording"].append(_fast_run(scenario, seconds, policy, record_dir / f"fast{i}.mcap"))
     out: dict = {key: {"runs": r, **{f"median_{k}": float(np.median([x[k] for x in r]))
-                                     for k in ("wall_s", "cpu_s", "realtime_factor")}}
+                                     for k in ("wall_s", "cpu_s", "loops_cpu_s", "realtime_factor")}}
                  for key, r in runs.items()}
-    a, b = out["without_recording"]["median_cpu_s"], out["with_recording"]["median_cpu_s"]
-    out["recording_cpu_overhead"] = (b - a) / a
+    a, b = out["without_recording"], out["with_recording"]
+    writer = float(np.median([x["writer_cpu_s"] for x in runs["with_recording"]]))
+    out["recording_cpu"] = {
+        "process_overhead": (b["median_cpu_s"] - a["median_cpu_s"]) / a["median_cpu_s"],
+        "in_loops_overhead": (b["median_loops_cpu_s"] - a["median_loops_cpu_s"]) / a["median_loops_cpu_s"],
+        "writer_thread_over_loops": writer / a["median_loops_cpu_s"],
+        "writer_thread_share_of_one_core_in_real_time": writer / seconds}
     out["with_recording"]["file_mb_per_sim_min"] = float(np.median(
         [x["file_mb"] / x["sim_s"] * 60.0 for x in runs["with_recording"]]))
     return out
