@@ -19,6 +19,13 @@ def _save(path: Path, rgb: np.ndarray) -> None:
         raise OSError(f"cannot write {path}")
 
 
+def titled(rgb: np.ndarray, title: str) -> np.ndarray:
+    """``rgb`` under a white strip that says what it shows."""
+    strip = np.full((22, rgb.shape[1], 3), 255, dtype=np.uint8)
+    cv2.putText(strip, title, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([strip, rgb], axis=0)
+
+
 def mask_overlay(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The frame with the walkable mask tinted green."""
     out = image.astype(np.float32)
@@ -71,10 +78,10 @@ def voxel_picture(pipe: PerceptionPipeline, pose: np.ndarray, half_m: float = 6.
 
 def bev_pair(fused: FusedBev, truth: np.ndarray, scale: int = 2) -> np.ndarray:
     """Fused BEV (left) beside the simulator's BEV of the same instant (right), enlarged."""
-    a, b = colorize(fused.labels), colorize(truth)
-    gap = np.full((a.shape[0], 6, 3), 255, dtype=np.uint8)
-    pair = np.concatenate([a, gap, b], axis=1)
-    return cv2.resize(pair, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    a, b = (cv2.resize(colorize(x), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+            for x in (fused.labels, truth))
+    gap = np.full((a.shape[0] + 22, 6, 3), 255, dtype=np.uint8)
+    return np.concatenate([titled(a, "fused from the sensors"), gap, titled(b, "simulator (truth)")], axis=1)
 
 
 def write_stage_pictures(folder: Path, frame: CameraFrame, pipe: PerceptionPipeline, pose: np.ndarray,
@@ -83,10 +90,12 @@ def write_stage_pictures(folder: Path, frame: CameraFrame, pipe: PerceptionPipel
     folder = Path(folder)
     seg = pipe.segmentation
     pictures = {
-        "camera.png": frame.image,
-        "mask.png": mask_overlay(frame.image, seg.mask) if seg is not None else frame.image,
-        "detections.png": detections_overlay(frame, pipe, pose),
-        "voxel_map.png": voxel_picture(pipe, pose),
+        "camera.png": titled(frame.image, "camera, rectified"),
+        "mask.png": titled(mask_overlay(frame.image, seg.mask), "walkable mask (green)") if seg is not None
+        else titled(frame.image, "no walkable mask (no segmenter ran)"),
+        "detections.png": titled(detections_overlay(frame, pipe, pose),
+                                 "camera boxes (yellow), LiDAR objects (blue), pedestrians (magenta)"),
+        "voxel_map.png": titled(voxel_picture(pipe, pose), "LiDAR occupancy, north up, brighter = taller"),
         "bev_fused_vs_sim.png": bev_pair(fused, truth),
     }
     paths = []
