@@ -51,6 +51,11 @@ class GroundSeedConfig:
     """Pixels of the seed's colour more than this brighter than its median cross edges: a specular highlight or a
     reflection on a polished or wet floor is brighter with the same hue; the lightness tolerance still bounds
     them (snow beside asphalt is far brighter)."""
+    bridge_passes: int = 1
+    """Passes that let the region cross thin barriers (a tile's edge across a strip of ground beside a person)
+    into pixels of the seed's colour..."""
+    bridge_px: int = 3
+    """...up to this wide minus one."""
     close_px: int = 5
     """Morphological closing of the grown region."""
     max_hole_fraction: float = 0.01
@@ -93,6 +98,8 @@ class GroundSeedSegmenter:
         similar = _similar(lab, centre, tolerance)
         grow = similar & ((gradient < barrier) | (lab[..., 0] > centre[0] + cfg.highlight_l))
         region = _seeded(grow, seed)
+        for _ in range(cfg.bridge_passes):
+            region = _seeded(grow, _dilate(region, cfg.bridge_px) & similar)
         region = _fill_holes(_close(region, cfg.close_px), cfg.max_hole_fraction)
         if region[:max(1, int(cfg.top_band_fraction * h))].mean() > cfg.wall_cover_fraction:
             region[:] = False
@@ -159,6 +166,10 @@ def _seeded(grow: np.ndarray, seed: np.ndarray) -> np.ndarray:
     keep[labels[seed & grow]] = True
     keep[0] = False
     return keep[labels]
+
+
+def _dilate(mask: np.ndarray, size_px: int) -> np.ndarray:
+    return cv2.dilate(mask.astype(np.uint8), np.ones((size_px, size_px), np.uint8)) > 0
 
 
 def _close(mask: np.ndarray, size_px: int) -> np.ndarray:
