@@ -181,7 +181,7 @@ class RayConfig:
     """Without ``address``: the worker processes of the Ray started on this machine (default: its
     cores). With ``address``: the most tasks in flight at once (default: the cluster's CPUs)."""
     address: str | None = None
-    """None: start Ray on this machine, bound to 127.0.0.1; else an existing cluster's head
+    """None: start Ray on this machine (no dashboard, token authentication); else an existing cluster's head
     (``HOST:PORT``, ``ray://HOST:PORT`` for Ray Client, or ``auto``)."""
     max_retries: int = 1
     """Re-runs of a task whose worker process or node died (not of one that raised)."""
@@ -238,10 +238,10 @@ class RayExecutor:
         if ray.is_initialized():  # a session the caller opened (tests, notebooks): use it as it is
             pass
         elif cfg.address is None:
-            # 127.0.0.1: a Ray started here is reachable from this machine only (Ray's own advice:
-            # a cluster belongs on a trusted, isolated network)
+            # no dashboard or job server, Ray's HTTP entry points; its gRPC ports listen on every
+            # interface and take only requests with its token (~/.ray/auth_token, Ray >= 2.61)
             ray.init(num_cpus=cfg.workers, include_dashboard=False, logging_level=logging.WARNING,
-                     runtime_env={"env_vars": WORKER_ENV}, _node_ip_address="127.0.0.1")
+                     runtime_env={"env_vars": WORKER_ENV})
             self._started = True
         else:
             try:
