@@ -35,3 +35,23 @@ def test_cli_help_does_not_import_heavy_packages():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == ""
+
+
+def _calls(name: str) -> list[str]:
+    """Modules of src/milo that call or define ``name`` (an attribute call ``x.name(...)`` or ``def name``)."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "src" / "milo").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            called = isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == name
+            if called or (isinstance(node, ast.FunctionDef) and node.name == name):
+                found.append(str(path.relative_to(ROOT / "src")))
+                break
+    return found
+
+
+def test_one_distance_transform_and_one_bezier():
+    # OpenCV's exact transform is not repeatable bit for bit; geometry.distance_to_occupied_px is
+    assert _calls("distanceTransform") == ["milo/geometry.py"]
+    assert _calls("bezier") == ["milo/geometry.py"]

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from milo.geometry import distance_to_occupied_px
 from milo.spec import Label, pixel_to_body
 
 TurnSide = str
@@ -154,9 +155,9 @@ def hide_exits(labels: np.ndarray, patch: np.ndarray, exits: list[Exit], hidden:
     size = labels.shape[0]
     dist = np.empty((len(exits), size, size), dtype=np.float32)
     for i, e in enumerate(exits):
-        seed = np.ones((size, size), dtype=np.uint8)
-        seed[e.pixels[:, 0], e.pixels[:, 1]] = 0
-        dist[i] = cv2.distanceTransform(seed, cv2.DIST_L2, 3)
+        seed = np.zeros((size, size), dtype=bool)
+        seed[e.pixels[:, 0], e.pixels[:, 1]] = True
+        dist[i] = distance_to_occupied_px(seed)
     owner = dist.argmin(axis=0)
     rows, cols = np.mgrid[0:size, 0:size]
     x, y = pixel_to_body(rows, cols, cfg.viewport_m, size)
