@@ -88,24 +88,34 @@ def _noop(x: int) -> int:
 
 
 def overhead(args: argparse.Namespace) -> dict:
+    """Per-task overhead: an evaluation task of one episode of one step on one worker against the same
+    call here, single-threaded as the workers are, alternated so that the shared machine's load
+    drifts over both alike; and an empty task's round trip."""
+    import numba
+    import torch
+
+    numba.set_num_threads(1)
+    torch.set_num_threads(1)
     world = load_scenario("s_bridge")
     cfg = EvalConfig(episodes=1, max_steps=1, keep_trajectories=False)
     load_before = _load()
-    local = LocalExecutor()
-    job = BatchJob(world=world, first=0, size=1, cfg=cfg, controller=local.share(PolicyController(POLICY)))
+    job = BatchJob(world=world, first=0, size=1, cfg=cfg, controller=LocalExecutor().share(PolicyController(POLICY)))
     run_job(job)
-    here = np.array([_time(lambda: run_job(job)) for _ in range(args.repeats)])
+    here, task, noop = [], [], []
     with RayExecutor(RayConfig(workers=1)) as ex:
         remote_job = dataclasses.replace(job, controller=ex.share(PolicyController(POLICY)))
         ex.map(run_job, [remote_job])  # the worker imports milo and fetches the policy once
         ex.map(_noop, [0])
-        noop = np.array([_time(lambda: ex.map(_noop, [0])) for _ in range(args.repeats)])
-        task = np.array([_time(lambda: ex.map(run_job, [remote_job])) for _ in range(args.repeats)])
+        for _ in range(args.repeats):
+            here.append(_time(lambda: run_job(job)))
+            task.append(_time(lambda: ex.map(run_job, [remote_job])))
+            noop.append(_time(lambda: ex.map(_noop, [0])))
+    here_a, task_a = np.array(here), np.array(task)
     return {
-        "empty_task_round_trip_ms": summary(1e3 * noop),
-        "eval_task_ms": summary(1e3 * task),
-        "same_call_in_process_ms": summary(1e3 * here),
-        "eval_task_overhead_ms_median": float(1e3 * (np.median(task) - np.median(here))),
+        "empty_task_round_trip_ms": summary(1e3 * np.array(noop)),
+        "eval_task_ms": summary(1e3 * task_a),
+        "same_call_in_process_ms": summary(1e3 * here_a),
+        "eval_task_overhead_ms": summary(1e3 * (task_a - here_a)),
         "repeats": args.repeats,
         "load_average": {"before": load_before, "after": _load()},
     }
@@ -136,7 +146,7 @@ def cluster(args: argparse.Namespace) -> dict:
                 controller = PolicyController(POLICY)
                 run_eval(controller, scenarios[:1], dataclasses.replace(cfg, episodes=1, max_steps=2),
                          progress=False, executor=ex)  # every worker process started and importing
-                for _ in range(args.repeats):
+                for _ in range(args.cluster_repeats):
                     t0 = time.perf_counter()
                     result = run_eval(controller, scenarios, cfg, progress=False, executor=ex)
                     rates.append(result["overall"]["episodes"] / (time.perf_counter() - t0))
@@ -149,7 +159,7 @@ def cluster(args: argparse.Namespace) -> dict:
         rows.append({"nodes": nodes, "workers": described["workers"], "ray_nodes": described["ray_nodes"],
                      "episodes_per_s": summary(np.array(rates)), "load_average_before": load_before})
     return {"config": {"scenarios": len(scenarios), "episodes_per_scenario": args.cluster_episodes,
-                       "max_batch": args.cluster_batch, "cpus_per_node": 1, "repeats": args.repeats},
+                       "max_batch": args.cluster_batch, "cpus_per_node": 1, "repeats": args.cluster_repeats},
             "rows": rows, "identical_records_across_nodes": True}
 
 
@@ -158,7 +168,8 @@ def main() -> None:
     ap.add_argument("--part", choices=("speedup", "overhead", "cluster"), nargs="+", default=["overhead"])
     ap.add_argument("--scenarios", nargs="+", default=None, help="default: every shipped scenario")
     ap.add_argument("--episodes", type=int, default=8, help="speedup: episodes per scenario")
-    ap.add_argument("--repeats", type=int, default=30, help="overhead: tasks timed; cluster: runs per node count")
+    ap.add_argument("--repeats", type=int, default=30, help="overhead: tasks timed")
+    ap.add_argument("--cluster-repeats", type=int, default=2, help="cluster: runs per node count")
     ap.add_argument("--nodes", type=int, nargs="+", default=[1, 2, 3, 4], help="cluster: node counts")
     ap.add_argument("--cluster-episodes", type=int, default=4, help="cluster: episodes per scenario")
     ap.add_argument("--cluster-batch", type=int, default=2, help="cluster: episodes per task")
