@@ -97,16 +97,23 @@ def twist_to_action(twist: np.ndarray, env: BatchedGuideDogEnv, index: int = 0) 
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
+def _time_limit_s(world: World | None, cfg: EvalConfig) -> float:
+    """An episode's time limit: the scenario's, or for a generated world ``generated_time_factor``
+    times the goal distance's walking time."""
+    if world is not None:
+        return world.time_limit_s
+    from milo.sim.generate import WorldGenConfig
+
+    walk_s = WorldGenConfig().goal_distance_m / (cfg.speed_mps or EVAL_ACTUATOR.target_forward_mps)
+    return cfg.generated_time_factor * walk_s
+
+
 def _make_env(world: World | None, count: int, cfg: EvalConfig) -> BatchedGuideDogEnv:
     from milo.sim.env import handler_overrides
 
     overrides: dict = handler_overrides(cfg.handler_model)
     if world is None:
-        from milo.sim.generate import WorldGenConfig
-
-        speed = cfg.speed_mps or EVAL_ACTUATOR.target_forward_mps
-        walk_s = WorldGenConfig().goal_distance_m / speed
-        overrides["episode_steps"] = int(math.ceil(cfg.generated_time_factor * walk_s / RATES.policy_period_s))
+        overrides["episode_steps"] = int(math.ceil(_time_limit_s(None, cfg) / RATES.policy_period_s))
     # autoreset: an episode that ends is reset and ignored while the others run on
     return make_vec_env(count, seed=cfg.seed, scenario=world, viewport_m=cfg.viewport_m, autoreset=True,
                         end_at_goal=True, limits=cfg.actuator, **overrides)
@@ -327,8 +334,10 @@ def run_eval(
     bar = tqdm(total=sum(j.size for j in jobs), desc=f"eval {controller.name}", unit="ep", disable=not progress)
     if isinstance(executor, LocalExecutor):  # episode by episode; a remote batch reports when it ends
         outputs = executor.map(functools.partial(run_job, on_done=lambda: bar.update(1)), jobs)
-    else:
-        outputs = executor.map(run_job, jobs, on_result=lambda i, _: bar.update(jobs[i].size))
+    else:  # the longest batches first, so that the last to end are short ones; results keep their order
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i].size * _time_limit_s(jobs[i].world, jobs[i].cfg))
+        done = executor.map(run_job, [jobs[i] for i in order], on_result=lambda k, _: bar.update(jobs[order[k]].size))
+        outputs = [done[order.index(i)] for i in range(len(jobs))]
     bar.close()
     results: dict[str, dict] = {}
     for key, job, out in zip(keys, jobs, outputs, strict=True):
