@@ -335,8 +335,9 @@ def _run(func: Any, args: argparse.Namespace) -> int:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", default="policy", help="policy (default) or costmap")
     p.add_argument("--policy", default=None, help="policy file (default: $MILO_POLICY or the newest policies/*.pt)")
-    p.add_argument("--segmenter", default="colour", choices=["colour", "segformer", "sam"],
-                   help="walkable segmentation (colour: weight-free default)")
+    p.add_argument("--segmenter", default="ground", choices=["ground", "colour", "segformer", "sam"],
+                   help="walkable segmentation (ground: the weight-free default, region growing stopped at edges; "
+                        "colour: its colour-only predecessor)")
     p.add_argument("--detector", default=None, choices=["lidar", "hog", "yolo"],
                    help="camera detector beside the LiDAR clusters (lidar: none). Default: hog on real camera "
                         "images, lidar on the sim backend's synthetic ones (HOG finds none of its flat-shaded "

@@ -86,8 +86,14 @@ def test_bad_frames_are_refused():
         GroundSeedSegmenter().segment(np.zeros((400, 900, 3), dtype=np.float32))
 
 
-def test_build_pipeline_defaults_to_the_ground_segmenter():
-    assert build_pipeline().segmenter.name == "ground-seed"
+def test_the_ground_segmenter_is_the_default_everywhere():
+    from milo.cli import build_parser
+
+    assert build_pipeline().segmenter.name == "ground-seed" == PerceptionPipeline().segmenter.name
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices
+    for command in ("perceive", "guide"):
+        option = next(a for a in sub[command]._actions if a.dest == "segmenter")
+        assert option.default == "ground" and tuple(option.choices) == SEGMENTERS
     assert build_pipeline(segmenter="colour").segmenter.name == "colour-seed"
     with pytest.raises(ValueError, match=str(sorted(SEGMENTERS))):
         build_pipeline(segmenter="nope")

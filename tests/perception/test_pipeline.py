@@ -28,7 +28,7 @@ def test_closed_loop_bev_matches_the_simulator(short_run):
     assert s["handler_error_m_max"] < 0.01
     for stage in ("voxel_update", "segmentation", "floor_projection", "fusion"):
         assert short_run["timings_ms"][stage]["n"] > 0
-    assert "segmentation: weight-free colour-seed" in short_run["steps"][-1]["degraded"]
+    assert "segmentation: weight-free ground-seed" in short_run["steps"][-1]["degraded"]
 
 
 def test_iou_of_a_layer():
@@ -70,7 +70,7 @@ def test_milo_perceive_writes_the_report(tmp_path):
                "--warmup-s", "0", "--detector", "lidar", "--pictures", str(pics)])
     assert rc == 0
     report = json.loads(out.read_text())
-    assert report["scenario"] == "demo_crossing" and report["pipeline"]["segmenter"] == "colour-seed"
+    assert report["scenario"] == "demo_crossing" and report["pipeline"]["segmenter"] == "ground-seed"
     assert {"iou_walls_obstacles_mean", "iou_walkable_mean", "pedestrian_error_m_mean"} <= set(report["summary"])
     assert sorted(p.name for p in pics.iterdir()) == [
         "bev_fused_vs_sim.png", "camera.png", "detections.png", "mask.png", "voxel_map.png"]

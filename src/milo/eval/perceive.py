@@ -101,8 +101,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration-s", type=float, default=10.0, help="simulated seconds to drive along the first path")
     p.add_argument("--warmup-s", type=float, default=2.0, help="BEVs before this time are left out of the summary")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--segmenter", default="colour", choices=["colour", "segformer", "sam"],
-                   help="walkable segmentation (colour: weight-free default)")
+    p.add_argument("--segmenter", default="ground", choices=["ground", "colour", "segformer", "sam"],
+                   help="walkable segmentation (ground: the weight-free default, region growing stopped at edges; "
+                        "colour: its colour-only predecessor)")
     p.add_argument("--detector", default="hog", choices=["lidar", "hog", "yolo"],
                    help="camera detector beside the LiDAR clusters (lidar: none)")
     p.add_argument("--depth", default="none", choices=["none", "depth-anything"],

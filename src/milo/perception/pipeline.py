@@ -20,9 +20,10 @@ from milo.perception.detection import PERSON, Detection, Detector, floor_project
 from milo.perception.errors import PerceptionInputError, TimestampError
 from milo.perception.floor import IGNORE, WALKABLE, FloorConfig, FloorGrid
 from milo.perception.fusion import fuse
+from milo.perception.ground import GroundSeedSegmenter
 from milo.perception.handle import HandleCalibration, HandlerEstimate, estimate_handler
 from milo.perception.objects import ClusterConfig, LidarObjects, PedestrianEstimate, sort_occupancy
-from milo.perception.segmentation import ColourSeedSegmenter, SegmentationResult, WalkableSegmenter
+from milo.perception.segmentation import SegmentationResult, WalkableSegmenter
 from milo.perception.types import CameraFrame, HandleReading, LidarScan
 from milo.perception.voxel import Occupancy, UpdateReport, VoxelMap, VoxelMapConfig
 from milo.rates import STALE
@@ -88,7 +89,7 @@ class PerceptionPipeline:
                  depth: DepthEstimator | None = None, config: PipelineConfig | None = None,
                  geometry: RobotGeometry = GO2) -> None:
         self.config = config or PipelineConfig()
-        self.segmenter = segmenter or ColourSeedSegmenter()
+        self.segmenter = segmenter or GroundSeedSegmenter()
         self.detector = detector
         self.depth = depth
         self.geometry = geometry
