@@ -7,9 +7,11 @@ weight-free default before (``bench/reference_segmentation.py``, colour-only gro
   ``facing_wall``: the share of the frame called walkable (the right answer is 0);
 - the synthetic camera (900 x 400): IoU against the ray-cast truth of frames at 0, 2 and 4 m along each
   shipped scenario's first path from its start;
-- milliseconds per frame at one thread (real frames 362 x 152, synthetic 900 x 400), repeats interleaved.
+- milliseconds per frame at one thread (real frames 362 x 152, synthetic 900 x 400), repeats interleaved;
+- with ``--bev-duration-s S``: the fused BEV's walkable and wall+obstacle IoU against the simulator's (the
+  summary of ``milo perceive``, weight-free stages, S seconds of each scenario) with either segmenter.
 
-    milo bench real_frames [--repeats 5] [--scenarios NAME,...]
+    milo bench real_frames [--repeats 5] [--scenarios NAME,...] [--bev-duration-s 10]
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5, help="timing repeats over every frame, interleaved")
     ap.add_argument("--scenarios", default="", help="comma-separated scenario names (default: every shipped one)")
+    ap.add_argument("--bev-duration-s", type=float, default=0.0, help="also score the fused BEV (0: skip)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
 
@@ -122,7 +125,25 @@ def main() -> None:
                     s.segment(f.image)
                     times[k][key].append(1e3 * (time.perf_counter() - t0))
     result["time_per_frame_ms"] = {k: {key: summary(np.array(v)) for key, v in t.items()} for k, t in times.items()}
+    if args.bev_duration_s > 0:
+        result["bev"] = bev_scores(names, segmenters, args.bev_duration_s)
     emit(result)
+
+
+def bev_scores(names: list[str], segmenters: dict, duration_s: float) -> dict:
+    """Per scenario and segmenter, the walkable and wall+obstacle IoU means of ``milo perceive``'s summary."""
+    from milo.eval.perception import PerceptionEvalConfig, run_scenario
+    from milo.perception.detection import HogPeopleDetector
+    from milo.perception.pipeline import PerceptionPipeline
+
+    out = {}
+    for name in names:
+        out[name] = {}
+        for k, seg in segmenters.items():
+            pipe = PerceptionPipeline(segmenter=seg, detector=HogPeopleDetector())
+            s = run_scenario(load_scenario(name), pipe, PerceptionEvalConfig(duration_s=duration_s))["summary"]
+            out[name][k] = {m: s[m] for m in ("iou_walkable_mean", "iou_walls_obstacles_mean")}
+    return out
 
 
 if __name__ == "__main__":
