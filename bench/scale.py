@@ -1,17 +1,19 @@
 """Scale-out on Ray: ``milo eval`` with Ray workers against one process, per-task overhead, and
 episodes per second against workers on a simulated cluster (several local Ray nodes).
 
-    milo bench scale --part speedup --episodes 8 --json out/bench_scale_speedup.json   # ~5 min + the Ray run
+    milo bench scale --part speedup --json out/bench_scale_speedup.json     # ~5 min + the Ray run
     milo bench scale --part overhead
     milo bench scale --part cluster --nodes 1 2 3 4
 
-speedup: the shipped policy on the shipped scenarios, once in this process (the reference) and once
-with ``--workers 2`` on a local Ray, in the same run; the records must be identical, and the ratio
+speedup: the shipped policy on the shipped scenarios (``--episodes`` each) and ``--generated``
+generated episodes, once in this process (the reference) and once with ``--workers 2`` on a local
+Ray, in the same run; the records must be identical, and the ratio
 is of end-to-end wall times (Ray's start and the workers' imports included). overhead: an empty
 Ray task's round trip, and an evaluation task's (one episode of one step) against the same call
-in this process. cluster: ``ray.cluster_utils.Cluster`` with N one-CPU nodes, the evaluation of
-``--cluster-episodes`` episodes per scenario sent to it through its address as ``--ray-address``
-would. Load averages are recorded beside each part: the machine is shared.
+in this process. cluster: ``ray.cluster_utils.Cluster`` with N one-CPU nodes, an evaluation (4
+scenarios x ``--cluster-episodes`` in batches of ``--cluster-batch``, at most ``--cluster-max-steps``
+steps each) sent to it through its address as ``--ray-address`` would. Load averages are recorded
+beside each part: the machine is shared.
 """
 
 from __future__ import annotations
@@ -44,18 +46,18 @@ def _scenarios(names: list[str] | None) -> list[tuple[str, object]]:
     return [(w.name, w) for w in worlds]
 
 
-def _timed_eval(cfg: EvalConfig, scenarios: list, executor: LocalExecutor | RayExecutor | None = None,
+def _timed_eval(cfg: EvalConfig, scenarios: list, generated: int,
                 workers: int | None = None) -> tuple[dict, dict[str, float]]:
     """One evaluation end to end: (result, {"start_s", "eval_s", "total_s"})."""
     controller = PolicyController(POLICY)
     t0 = time.perf_counter()
     if workers is None:
-        result = run_eval(controller, scenarios, cfg, progress=False)
+        result = run_eval(controller, scenarios, cfg, generated=generated, progress=False)
         t1 = t0
     else:
         with RayExecutor(RayConfig(workers=workers)) as ex:
             t1 = time.perf_counter()
-            result = run_eval(controller, scenarios, cfg, progress=False, executor=ex)
+            result = run_eval(controller, scenarios, cfg, generated=generated, progress=False, executor=ex)
     t2 = time.perf_counter()
     return result, {"start_s": t1 - t0, "eval_s": t2 - t1, "total_s": t2 - t0}
 
@@ -66,13 +68,13 @@ def speedup(args: argparse.Namespace) -> dict:
     warm = dataclasses.replace(cfg, episodes=1, max_steps=2)
     run_eval(PolicyController(POLICY), scenarios[:1], warm, progress=False)  # numba's cache, torch: loaded once here
     load_before = _load()
-    one, t_one = _timed_eval(cfg, scenarios)
+    one, t_one = _timed_eval(cfg, scenarios, generated=args.generated)
     load_mid = _load()
-    two, t_two = _timed_eval(cfg, scenarios, workers=2)
+    two, t_two = _timed_eval(cfg, scenarios, generated=args.generated, workers=2)
     episodes = one["overall"]["episodes"]
     return {
         "config": {"policy": POLICY.name, "scenarios": len(scenarios), "episodes_per_scenario": args.episodes,
-                   "episodes": episodes, "max_batch": cfg.max_batch},
+                   "generated": args.generated, "episodes": episodes, "max_batch": cfg.max_batch},
         "identical_records": one["scenarios"] == two["scenarios"],
         "one_process_s": t_one["total_s"],
         "workers_2": {"total_s": t_two["total_s"], "ray_start_s": t_two["start_s"], "eval_s": t_two["eval_s"]},
@@ -131,8 +133,9 @@ def cluster(args: argparse.Namespace) -> dict:
     import ray
     from ray.cluster_utils import Cluster
 
-    scenarios = _scenarios(args.scenarios)
-    cfg = EvalConfig(episodes=args.cluster_episodes, max_batch=args.cluster_batch, keep_trajectories=False)
+    scenarios = _scenarios(args.scenarios or ["s_bridge", "bin_planter", "narrow_doorway", "zara_sidewalk"])
+    cfg = EvalConfig(episodes=args.cluster_episodes, max_batch=args.cluster_batch, max_steps=args.cluster_max_steps,
+                     keep_trajectories=False)
     rows, reference = [], None
     for nodes in args.nodes:
         c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
@@ -158,7 +161,8 @@ def cluster(args: argparse.Namespace) -> dict:
             c.shutdown()
         rows.append({"nodes": nodes, "workers": described["workers"], "ray_nodes": described["ray_nodes"],
                      "episodes_per_s": summary(np.array(rates)), "load_average_before": load_before})
-    return {"config": {"scenarios": len(scenarios), "episodes_per_scenario": args.cluster_episodes,
+    return {"config": {"scenarios": [n for n, _ in scenarios], "episodes_per_scenario": args.cluster_episodes,
+                       "max_steps": args.cluster_max_steps,
                        "max_batch": args.cluster_batch, "cpus_per_node": 1, "repeats": args.cluster_repeats},
             "rows": rows, "identical_records_across_nodes": True}
 
@@ -167,12 +171,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", choices=("speedup", "overhead", "cluster"), nargs="+", default=["overhead"])
     ap.add_argument("--scenarios", nargs="+", default=None, help="default: every shipped scenario")
-    ap.add_argument("--episodes", type=int, default=8, help="speedup: episodes per scenario")
+    ap.add_argument("--episodes", type=int, default=3, help="speedup: episodes per scenario")
+    ap.add_argument("--generated", type=int, default=64, help="speedup: generated episodes beside the scenarios")
     ap.add_argument("--repeats", type=int, default=30, help="overhead: tasks timed")
     ap.add_argument("--cluster-repeats", type=int, default=2, help="cluster: runs per node count")
     ap.add_argument("--nodes", type=int, nargs="+", default=[1, 2, 3, 4], help="cluster: node counts")
     ap.add_argument("--cluster-episodes", type=int, default=4, help="cluster: episodes per scenario")
     ap.add_argument("--cluster-batch", type=int, default=2, help="cluster: episodes per task")
+    ap.add_argument("--cluster-max-steps", type=int, default=40, help="cluster: steps per episode at most")
     ap.add_argument("--json", type=Path, default=None, help="also write the result here")
     args = ap.parse_args()
     parts = {"speedup": speedup, "overhead": overhead, "cluster": cluster}

@@ -10,8 +10,9 @@ many items need (a policy) go through ``share``: into Ray's object store once, f
 worker process.
 
 Before the first task, every node of the cluster that has CPUs is asked to import milo and to
-fingerprint its source; a node without the project, or with different code, is a ``ScaleError``
-naming it (different code would break the promise that results do not depend on the executor).
+fingerprint its source; a node without the project, or another machine's node with different
+code, is a ``ScaleError`` naming it (different code would break the promise that results do not
+depend on the executor). Nodes on this machine that import milo from this checkout run its files.
 
 Workers run single-threaded (OpenMP, MKL, numba): parallelism comes from tasks, and two workers of
 two threads each on a 2-core machine would fight over the cores.
@@ -278,7 +279,8 @@ class RayExecutor:
             if "error" in got:
                 raise ScaleError(f"Ray node {ip} ({got['host']}) {got['error']}: install the project on every node "
                                  f"({INSTALL_HINT} in the same checkout as this machine's)")
-            if got["fingerprint"] != mine["fingerprint"]:
+            same_files = (got["host"], got["path"]) == (mine["host"], mine["path"])  # a node on this machine
+            if not same_files and got["fingerprint"] != mine["fingerprint"]:
                 raise ScaleError(f"Ray node {ip} ({got['host']}) runs other milo code than this machine "
                                  f"({got['path']}, source {got['fingerprint']}, here {mine['fingerprint']}): install "
                                  "the same commit on every node")
