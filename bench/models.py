@@ -94,14 +94,16 @@ def cores(stages: dict[str, Any], image: np.ndarray) -> dict[str, tuple[Any, Any
     }
 
 
+def once_ms(fn: Any) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return 1e3 * (time.perf_counter() - t0)
+
+
 def timed_ms(fn: Any, repeats: int) -> np.ndarray:
-    fn()  # warm-up
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(1e3 * (time.perf_counter() - t0))
-    return np.array(out)
+    """Milliseconds of ``repeats`` calls of ``fn`` after one untimed call."""
+    fn()
+    return np.array([once_ms(fn) for _ in range(repeats)])
 
 
 def main() -> None:
@@ -149,11 +151,15 @@ def main() -> None:
                               opset_version=17, dynamo=False)
             reference = module(x)
             reference = (reference[0] if isinstance(reference, tuple | list) else reference).numpy()
-            torch_ms = timed_ms(lambda m=module, x=x: m(x), args.repeats)
         session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         feed = {"input": x.numpy()}
         out = session.run(None, feed)[0]
-        ort_ms = timed_ms(lambda s=session, f=feed: s.run(None, f), args.repeats)
+        torch_ms, ort_ms = [], []
+        for _ in range(args.repeats):  # interleaved, both warm: the same load on a shared machine
+            with torch.inference_mode():
+                torch_ms.append(once_ms(lambda m=module, x=x: m(x)))
+            ort_ms.append(once_ms(lambda s=session, f=feed: s.run(None, f)))
+        torch_ms, ort_ms = np.array(torch_ms), np.array(ort_ms)
         onnx[name] = {"input_shape": list(x.shape), "onnx_mb": round(path.stat().st_size / 1e6, 1),
                       "torch_ms": summary(torch_ms), "onnxruntime_ms": summary(ort_ms),
                       "speed_up": round(float(np.median(torch_ms) / np.median(ort_ms)), 2),
