@@ -11,7 +11,7 @@ weight-free default before (``bench/reference_segmentation.py``, colour-only gro
 - with ``--bev-duration-s S``: the fused BEV's walkable and wall+obstacle IoU against the simulator's (the
   summary of ``milo perceive``, weight-free stages, S seconds of each scenario) with either segmenter.
 
-    milo bench real_frames [--repeats 5] [--scenarios NAME,...] [--bev-duration-s 10]
+    milo bench real_frames [--repeats 5] [--scenarios NAME,...] [--bev-duration-s 10] [--picture PNG]
 """
 
 from __future__ import annotations
@@ -81,15 +81,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="timing repeats over every frame, interleaved")
     ap.add_argument("--scenarios", default="", help="comma-separated scenario names (default: every shipped one)")
     ap.add_argument("--bev-duration-s", type=float, default=0.0, help="also score the fused BEV (0: skip)")
+    ap.add_argument("--picture", type=Path, default=None,
+                    help="write the conditions with the reference, old and new masks side by side here")
     args = ap.parse_args()
     cv2.setNumThreads(1)
 
     names = [n for n in args.scenarios.split(",") if n] or sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
     conditions = all_conditions()
     synthetic = [f for n in names for f in synthetic_frames(n)]
-    segmenters = {"old": ref.ColourSeedSegmenter(), "new": GroundSeedSegmenter()}
-    for seg in segmenters.values():  # warm-up: numba compilation
-        seg.segment(conditions[0].image)
+    # a fresh segmenter per frame: the frames are unrelated (a segmenter may remember the ground of its last ones)
+    segmenters = {"old": ref.ColourSeedSegmenter, "new": GroundSeedSegmenter}
+    for make in segmenters.values():  # warm-up: numba compilation
+        make().segment(conditions[0].image)
 
     result: dict = {"benchmark": "real_frames", **provenance(),
                     "config": {"new": vars(GroundSeedConfig()), "old": vars(ref.ColourSeedConfig()),
@@ -99,8 +102,10 @@ def main() -> None:
     for f in conditions:
         rows[f.name] = {"real": f.real, "source": f.source,
                         "metric": "iou" if f.walkable.any() else "walkable_fraction",
-                        **{k: round(score(s.segment(f.image).mask, f), 4) for k, s in segmenters.items()}}
+                        **{k: round(score(make().segment(f.image).mask, f), 4) for k, make in segmenters.items()}}
     result["conditions"] = rows
+    if args.picture is not None:
+        write_picture(args.picture, conditions, segmenters)
     scored = [r for r in rows.values() if r["metric"] == "iou"]
     result["conditions_iou_min"] = {k: min(r[k] for r in scored) for k in segmenters}
     result["conditions_iou_mean"] = {k: round(float(np.mean([r[k] for r in scored])), 4) for k in segmenters}
@@ -108,8 +113,8 @@ def main() -> None:
     per_scenario: dict[str, dict[str, list[float]]] = {}
     for f in synthetic:
         entry = per_scenario.setdefault(f.name.split("@")[0], {k: [] for k in segmenters})
-        for k, s in segmenters.items():
-            entry[k].append(score(s.segment(f.image).mask, f))
+        for k, make in segmenters.items():
+            entry[k].append(score(make().segment(f.image).mask, f))
     result["synthetic_iou_per_scenario"] = {n: {k: round(float(np.mean(v)), 4) for k, v in e.items()}
                                             for n, e in per_scenario.items()}
     every = {k: np.array([x for e in per_scenario.values() for x in e[k]]) for k in segmenters}
@@ -118,16 +123,37 @@ def main() -> None:
 
     times: dict[str, dict[str, list[float]]] = {k: {"real_ms": [], "synthetic_ms": []} for k in segmenters}
     for _ in range(args.repeats):
-        for k, s in segmenters.items():
+        for k, make in segmenters.items():
             for key, frames in (("real_ms", conditions), ("synthetic_ms", synthetic)):
                 for f in frames:
+                    seg = make()
                     t0 = time.perf_counter()
-                    s.segment(f.image)
+                    seg.segment(f.image)
                     times[k][key].append(1e3 * (time.perf_counter() - t0))
     result["time_per_frame_ms"] = {k: {key: summary(np.array(v)) for key, v in t.items()} for k, t in times.items()}
     if args.bev_duration_s > 0:
         result["bev"] = bev_scores(names, segmenters, args.bev_duration_s)
     emit(result)
+
+
+def write_picture(path: Path, frames: list[LabelledFrame], segmenters: dict) -> None:
+    """One row per condition: the frame, then the reference mask and each segmenter's (green = walkable, red =
+    walkable only here, blue = missed here), each titled."""
+    rows = []
+    for f in frames:
+        tiles = [(f.image.copy(), f"{f.name} ({'real' if f.real else 'stand-in'})")]
+        masks = [("reference", f.walkable)] + [(k, make().segment(f.image).mask) for k, make in segmenters.items()]
+        for label, mask in masks:
+            tile = f.image.copy()
+            tile[mask & f.walkable] = (0.45 * tile[mask & f.walkable] + (0, 140, 0)).astype(np.uint8)
+            tile[mask & ~f.walkable] = (220, 40, 40)
+            tile[~mask & f.walkable] = (40, 80, 230)
+            tiles.append((tile, label if label == "reference" else f"{label}: {score(mask, f):.3f}"))
+        for tile, title in tiles:
+            cv2.putText(tile, title, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.hstack([t for t, _ in tiles]))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
 
 
 def bev_scores(names: list[str], segmenters: dict, duration_s: float) -> dict:
@@ -139,8 +165,8 @@ def bev_scores(names: list[str], segmenters: dict, duration_s: float) -> dict:
     out = {}
     for name in names:
         out[name] = {}
-        for k, seg in segmenters.items():
-            pipe = PerceptionPipeline(segmenter=seg, detector=HogPeopleDetector())
+        for k, make in segmenters.items():
+            pipe = PerceptionPipeline(segmenter=make(), detector=HogPeopleDetector())
             s = run_scenario(load_scenario(name), pipe, PerceptionEvalConfig(duration_s=duration_s))["summary"]
             out[name][k] = {m: s[m] for m in ("iou_walkable_mean", "iou_walls_obstacles_mean")}
     return out

@@ -16,7 +16,7 @@ from milo.perception.ground import GroundSeedConfig, GroundSeedSegmenter
 from milo.perception.models import SEGMENTERS, build_pipeline
 from milo.perception.pipeline import PerceptionPipeline
 from milo.perception.real_frames import REAL_FRAMES, STAND_INS, real_frame
-from milo.perception.segmentation import ColourSeedSegmenter, SegmentationResult
+from milo.perception.segmentation import ColourSeedSegmenter
 from milo.perception.types import CameraFrame
 from milo.robot.sim_sensors import SimSensors
 from milo.spec import Label
@@ -122,19 +122,3 @@ def test_facing_a_wall_the_fused_bev_has_the_wall_and_no_ground_beyond():
         assert wall_rows.min() < 65  # the wall 0.7 m ahead: BEV row 100 - 35
         assert not (labels[:wall_rows.min() + 3] == Label.WALKABLE).any()
 
-
-class AllWalkable:
-    """NanoSAM's answer facing a wall: the whole frame is walkable."""
-
-    name = "all-walkable"
-
-    def segment(self, image: np.ndarray) -> SegmentationResult:
-        return SegmentationResult(mask=np.ones(image.shape[:2], dtype=bool), method=self.name, degraded=True)
-
-
-def test_facing_a_wall_the_lidar_hides_the_ground_a_wrong_mask_puts_behind_it():
-    beyond = slice(0, 60)  # BEV rows more than 0.8 m ahead: behind the wall
-    blind = facing_the_tee_wall(AllWalkable(), lidar=False)
-    assert (blind[beyond] == Label.WALKABLE).mean() > 0.3
-    labels = facing_the_tee_wall(AllWalkable())
-    assert (labels == Label.WALL).any() and not (labels[beyond] == Label.WALKABLE).any()

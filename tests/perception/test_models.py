@@ -109,6 +109,19 @@ def test_yolo_from_its_yaml_detects_through_the_interface(demo_frame):
     assert all(len(d.box_px) == 4 for d in dets)
 
 
+@pytest.mark.skipif(ULTRALYTICS_MISSING is not None, reason=ULTRALYTICS_MISSING or "")
+def test_mobile_sam_with_random_weights_segments_through_the_interface(tmp_path, demo_frame):
+    import torch
+    from ultralytics.models.sam.build import build_mobile_sam
+
+    from milo.perception.models import SamSegmenter
+
+    torch.manual_seed(0)
+    torch.save(build_mobile_sam().state_dict(), tmp_path / "mobile_sam.pt")
+    res = SamSegmenter.from_pretrained(str(tmp_path / "mobile_sam.pt")).segment(demo_frame.image)
+    assert res.mask.shape == (400, 900) and res.mask.dtype == bool and not res.degraded
+
+
 @pytest.mark.skipif(ULTRALYTICS_MISSING is None, reason="ultralytics imports here")
 def test_yolo_and_sam_explain_a_broken_ultralytics():
     from milo.perception.models import SamSegmenter, YoloDetector

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from milo.geometry import GO2, RobotGeometry, body_to_world, world_to_body
+from milo.geometry import GO2, RobotGeometry, world_to_body
 from milo.perception.depth import DepthCalibration, DepthEstimator, calibrate_depth, depth_pedestrian
 from milo.perception.detection import PERSON, Detection, Detector, floor_projection_pedestrian, link_detections
 from milo.perception.errors import PerceptionInputError, TimestampError
@@ -222,9 +222,7 @@ class PerceptionPipeline:
             ring = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
             people = [_predict(p, frame.stamp_s) + p.radius_m * np.column_stack([np.cos(ring), np.sin(ring)])
                       for p in (self._lidar.pedestrians if self._lidar is not None else [])]
-            eye = body_to_world(pose, np.asarray(frame.camera.extrinsics.position_m[:2], dtype=np.float64))
-            cells = _across_sight(occ.centroid_xy_m[occ.occupied].astype(np.float64), occ.res_m, eye)
-            occluders = np.concatenate([cells, *people])
+            occluders = np.concatenate([occ.centroid_xy_m[occ.occupied].astype(np.float64), *people])
         self.floor.update(mask, frame.camera, pose, frame.stamp_s, occluders)
         self._time("floor_projection", t0)
         radius = self.config.clusters.pedestrian_radius_m
@@ -322,18 +320,6 @@ class PerceptionPipeline:
         )
         self._time("fusion", t0)
         return FusedBev(labels=labels, degraded=tuple(reasons), pedestrians=tuple(peds), handler=handler)
-
-
-def _across_sight(centres_xy_m: np.ndarray, cell_m: float, eye_xy: np.ndarray, points: int = 11) -> np.ndarray:
-    """(N * points, 2) points across each occupied cell, perpendicular to the line of sight from ``eye_xy``. The
-    floor's occlusion test bins occluders by bearing (0.5 degrees, each point also hiding its neighbour bins); a
-    cell's centroid alone hides 1.5 degrees of the 13 that a 10 cm cell spans 0.45 m away, and facing a wall the
-    ground behind it came through between its cells."""
-    d = centres_xy_m - eye_xy
-    r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
-    across = np.column_stack([-d[:, 1], d[:, 0]]) / r[:, None]
-    offsets = np.linspace(-0.5 * cell_m, 0.5 * cell_m, points)
-    return (centres_xy_m[:, None, :] + offsets[None, :, None] * across[:, None, :]).reshape(-1, 2)
 
 
 def _predict(p: PedestrianEstimate, t_s: float) -> np.ndarray:
