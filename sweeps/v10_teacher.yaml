@@ -8,6 +8,7 @@ search: grid
 episodes: 500
 validation_seeds: 2
 fixed:
+  handler_model: rigid                   # the paper's handler, which the card's figures were measured with
   imitation_mpc_clearance_m: 0.4
   imitation_mpc_clearance_cost: 4.0
 variants:

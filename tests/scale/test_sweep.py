@@ -35,7 +35,8 @@ def test_the_v10_card_teacher_sweep_is_the_example() -> None:
     points = cfg.points()
     assert (cfg.trial, cfg.episodes, cfg.validation_seeds, len(points)) == ("teacher", 500, 2, 10)
     assert {"imitation_mpc_discount": 0.85} in points and {} in points
-    assert cfg.settings_of({"point": {}}) == {"imitation_mpc_clearance_m": 0.4, "imitation_mpc_clearance_cost": 4.0}
+    assert cfg.settings_of({"point": {}}) == {"handler_model": "rigid", "imitation_mpc_clearance_m": 0.4,
+                                              "imitation_mpc_clearance_cost": 4.0}
 
 
 @pytest.mark.parametrize("text, expected", [

@@ -49,6 +49,8 @@ DISTRIBUTIONS: tuple[str, ...] = ("uniform", "loguniform", "randint", "choice")
 METRIC = "success_rate"
 """What Tune maximises: the pooled validation collision-free share."""
 IMITATION_PREFIX, MPC_PREFIX = "imitation_", "imitation_mpc_"
+TEACHER_TRAIN_SETTINGS: tuple[str, ...] = ("obs_size_px", "viewport_m", "handler_model")
+"""The ``TrainConfig`` settings a teacher trial's validation episodes use (resolution, viewport, handler)."""
 
 
 class SweepConfigError(ValueError):
@@ -213,9 +215,9 @@ def load_sweep(path: str | Path) -> SweepConfig:
         _check_space(key, spec, search, f"{path}: space.{key}")
     if cfg.trial == "teacher":
         for key in {**cfg.fixed, **cfg.space, **{k: 0 for v in cfg.variants for k in v}}:
-            if not key.startswith(MPC_PREFIX) and key not in ("obs_size_px", "viewport_m"):
+            if not key.startswith(MPC_PREFIX) and key not in TEACHER_TRAIN_SETTINGS:
                 raise SweepConfigError(f"{path}: {key}: has no effect on a teacher trial (its settings are "
-                                       "imitation_mpc_*, obs_size_px and viewport_m)")
+                                       f"imitation_mpc_* and {', '.join(TEACHER_TRAIN_SETTINGS)})")
     for i, settings in enumerate(_endpoints(cfg)):
         build_configs(settings, f"{path}: trial {i} ({_label(settings, cfg.fixed)})")
     return cfg
@@ -305,7 +307,7 @@ def trial_metrics(cfg: SweepConfig, settings: dict[str, Any], run_dir: Path) -> 
 
         teacher = SimBevMPC(config=imitation.mpc)
         results = [evaluate(teacher, num_episodes=cfg.episodes, seed=s, obs_size_px=train_cfg.obs_size_px,
-                            viewport_m=train_cfg.viewport_m) for s in seeds]
+                            viewport_m=train_cfg.viewport_m, handler_model=train_cfg.handler_model) for s in seeds]
         per_seed = {str(r.seed): r.success_rate for r in results}
         forward = sum(r.mean_forward_mps for r in results) / len(results)
         checkpoint = None
