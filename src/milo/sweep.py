@@ -32,11 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from milo.learn.sweep import SweepConfigError, load_sweep, results_table, run_sweep, sweep_folder
-    from milo.scale.executor import RayConfig, RayExecutor, ScaleError
+    from milo.scale.executor import RayConfig, RayExecutor, ScaleError, import_ray
 
     try:
         cfg = load_sweep(args.config)
         root = sweep_folder(cfg, args.out, resume=args.resume)  # before Ray starts
+        import_ray("milo sweep")  # it always runs on Ray, with or without --workers
         with RayExecutor(RayConfig(workers=args.workers, address=args.ray_address)):
             rows = run_sweep(cfg, args.out, resume=args.resume, max_concurrent=args.workers or 0)
     except (SweepConfigError, ScaleError) as e:

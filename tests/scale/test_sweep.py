@@ -4,6 +4,7 @@ Tune that writes its table and plot, refuses to run over itself and resumes."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -67,6 +68,16 @@ def test_unknown_key_through_the_cli_exits_2_and_touches_nothing(tmp_path: Path,
     err = capsys.readouterr().err
     assert err.startswith("milo sweep: ") and "unknown key 'seeds'" in err and err.count("\n") == 1
     assert (tmp_path / "out" / "tiny" / "results.md").read_text() == "earlier"
+
+
+def test_without_ray_the_sweep_names_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` meets where Ray is not installed
+    assert main(["sweep", str(_write(tmp_path, TEACHER)), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('milo sweep: milo sweep needs Ray, which is not installed: pip install -e ".[scale]"')
+    assert err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_teacher_sweep_runs_refuses_to_overwrite_and_resumes(ray_session: ModuleType, tmp_path: Path,
