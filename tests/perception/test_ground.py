@@ -122,3 +122,42 @@ def test_facing_a_wall_the_fused_bev_has_the_wall_and_no_ground_beyond():
         assert wall_rows.min() < 65  # the wall 0.7 m ahead: BEV row 100 - 35
         assert not (labels[:wall_rows.min() + 3] == Label.WALKABLE).any()
 
+
+
+def _lawn_and_path(path_cols: slice, h: int = 180, w: int = 320, seed: int = 0) -> np.ndarray:
+    """A lawn with a grey path over ``path_cols`` from the horizon down, a little noise."""
+    rng = np.random.default_rng(seed)
+    image = np.empty((h, w, 3), dtype=np.float32)
+    image[:] = (72, 118, 52)
+    image[:40] = (205, 222, 240)
+    image[40:, path_cols] = (150, 148, 142)
+    return np.clip(image + rng.normal(0, 4, image.shape), 0, 255).astype(np.uint8)
+
+
+def test_off_the_path_the_lawn_stays_unwalkable_while_the_path_is_in_view():
+    seg = GroundSeedSegmenter()
+    on_path = seg.segment(_lawn_and_path(slice(100, 220))).mask
+    assert on_path[150, 160] and not on_path[150, 20], "on the path: the path is walkable, the lawn not"
+    for k in range(10):  # the pair has stepped onto the lawn; the path is still in view on the right
+        off = seg.segment(_lawn_and_path(slice(230, 320), seed=k + 1)).mask
+        assert not off[150, 160] and off[150, 280], f"frame {k}: the lawn under the robot is not walkable"
+    fresh = GroundSeedSegmenter(GroundSeedConfig(memory_frames=0)).segment(_lawn_and_path(slice(230, 320))).mask
+    assert fresh[150, 160], "without memory the seed's lawn would be called walkable"
+
+
+def test_a_new_ground_is_learnt_once_the_old_one_is_out_of_view_and_reset_forgets():
+    seg = GroundSeedSegmenter()
+    seg.segment(_lawn_and_path(slice(100, 220)))
+    lawn_only = _lawn_and_path(slice(0, 0))
+    masks = [seg.segment(lawn_only).mask for _ in range(seg.config.relearn_frames + 1)]
+    assert not masks[0][150, 160], "the grey ground out of view: nothing walkable at first..."
+    assert masks[-1][150, 160], "...then the ground under the robot is the new ground"
+    seg.reset()
+    assert seg.segment(_lawn_and_path(slice(100, 220))).mask[150, 160], "reset: the first frame sets the ground"
+
+
+def test_a_pipeline_starts_its_segmenter_afresh():
+    seg = GroundSeedSegmenter()
+    seg.segment(_lawn_and_path(slice(100, 220)))
+    PerceptionPipeline(segmenter=seg)
+    assert seg.segment(_lawn_and_path(slice(0, 0))).mask[150, 160]

@@ -10,10 +10,20 @@ itself full of edges, raises the barrier; highlights and reflections on a polish
 than the seed with its hue, cross it. The growth runs at a working resolution of about 360 px across
 (the size of the Go2 camera's frames in the paper's figure), so the thresholds mean the same on
 every camera; the border is then refined at full resolution by colour.
+
+The seed assumes the robot stands on the path. Where it does not (the pair has stepped onto a lawn
+beside it), the ground in front is the lawn, and a segmenter without memory would call the lawn
+walkable and the path not, from then on. So the segmenter remembers the colour of the ground it has
+walked on (the seeds of its last frames): a seed whose hue differs from it is not trusted, and the
+region grows instead from the remembered ground's colour where it is seen in the lower part of the
+image (none seen: nothing is walkable). A new ground colour that persists (the path really changes
+from asphalt to brick) is learnt once the remembered one has been out of view for ``relearn_frames``
+frames. ``reset()`` forgets it (a new run).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -67,6 +77,21 @@ class GroundSeedConfig:
     """See ``top_band_fraction``."""
     refine_px: int = 2
     """At full resolution, pixels within this distance of the grown border are decided by colour alone."""
+    memory_frames: int = 8
+    """The ground walked on is the median seed colour of this many trusted frames (2 s at the camera's
+    4 Hz); 0: no memory (every frame on its own, as for single pictures)."""
+    memory_max_hue_shift: float = 15.0
+    """A seed whose a or b (hue) differs from the remembered ground by more than this is not trusted
+    (the synthetic path and lawn differ by ~30, sunlit and shaded asphalt by less than 5)..."""
+    relearn_frames: int = 4
+    """...unless the remembered ground has been out of view for this many frames in a row (1 s): then the
+    ground under the robot is the new ground (the path changed from asphalt to brick)."""
+    memory_min_in_view: float = 0.02
+    """The remembered ground is in view when it covers at least this share of the image below
+    ``memory_seed_top_fraction``."""
+    memory_seed_top_fraction: float = 0.6
+    """An untrusted seed is replaced by the pixels of the remembered colour below this fraction of the
+    image height."""
 
 
 class GroundSeedSegmenter:
@@ -78,6 +103,36 @@ class GroundSeedSegmenter:
 
     def __init__(self, config: GroundSeedConfig | None = None) -> None:
         self.config = config or GroundSeedConfig()
+        self._memory: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=max(1, self.config.memory_frames))
+        self._untrusted = 0
+
+    def reset(self) -> None:
+        """Forget the ground walked on (a new run, another place)."""
+        self._memory.clear()
+        self._untrusted = 0
+
+    def _remembered(self, lab: np.ndarray, seed: np.ndarray, centre: np.ndarray,
+                    tolerance: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The seed, its colour and tolerance to grow from: this frame's when its hue matches the ground
+        walked on (then remembered), else the remembered ground's, seeded where it is seen low in the image."""
+        cfg = self.config
+        if cfg.memory_frames <= 0:
+            return seed, centre, tolerance
+        if self._memory:
+            known = np.median(np.stack([c for c, _ in self._memory]), axis=0)
+            if np.abs(centre[1:] - known[1:]).max() > cfg.memory_max_hue_shift:
+                known_tol = np.median(np.stack([t for _, t in self._memory]), axis=0)
+                low = np.zeros_like(seed)
+                low[int(cfg.memory_seed_top_fraction * seed.shape[0]):] = True
+                known_seed = low & _similar(lab, known, known_tol)
+                in_view = known_seed.sum() >= cfg.memory_min_in_view * low.sum()
+                self._untrusted = 0 if in_view else self._untrusted + 1
+                if in_view or self._untrusted < cfg.relearn_frames:
+                    return known_seed, known, known_tol
+                self._memory.clear()
+        self._untrusted = 0
+        self._memory.append((centre, tolerance))
+        return seed, centre, tolerance
 
     def segment(self, image: np.ndarray) -> SegmentationResult:
         image = check_rgb(image, "ground-seed segmentation")
@@ -92,6 +147,9 @@ class GroundSeedSegmenter:
         seed[int(cfg.seed_top_fraction * h):, int((0.5 - cfg.seed_half_width_fraction) * w):
              int((0.5 + cfg.seed_half_width_fraction) * w) + 1] = True
         centre, tolerance = _seed_colour(lab[seed], cfg)
+        seed, centre, tolerance = self._remembered(lab, seed, centre, tolerance)
+        if not seed.any():
+            return SegmentationResult(mask=np.zeros((h_full, w_full), dtype=bool), method=self.name, degraded=True)
         gradient = _gradient(lab)
         barrier = max(cfg.edge_min_lab_per_px, cfg.edge_seed_factor * np.percentile(gradient[seed],
                                                                                     cfg.edge_seed_quantile))

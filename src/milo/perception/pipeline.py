@@ -90,6 +90,8 @@ class PerceptionPipeline:
                  geometry: RobotGeometry = GO2) -> None:
         self.config = config or PipelineConfig()
         self.segmenter = segmenter or GroundSeedSegmenter()
+        if hasattr(self.segmenter, "reset"):
+            self.segmenter.reset()  # a segmenter that remembers the ground walked on starts afresh with a run
         self.detector = detector
         self.depth = depth
         self.geometry = geometry
