@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -32,6 +33,17 @@ def test_episodes_are_identical_in_one_process_and_on_2_workers(ray_session: Mod
     assert (remote["executor"], remote["workers"], remote["ray_address"]) == ("ray", 2, None)
     assert remote["scenarios"] == local["scenarios"]  # every record of every episode, trajectories included
     assert local["overall"]["episodes"] == 3 and local["overall"]["errors"] == 0
+
+
+def test_the_policy_controller_pickles_as_its_file(tiny_policy: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(tiny_policy.read_bytes())
+    controller = PolicyController(copy, turn_guide=False)
+    copy.unlink()  # a worker without the file still gets the policy
+    back = pickle.loads(pickle.dumps(controller))
+    assert (back.source, back.takes_turn_requests) == (str(copy), False)
+    obs = np.zeros((2, 9, 200, 200), dtype=np.uint8)
+    assert np.array_equal(back.policy.act(obs), controller.policy.act(obs))
 
 
 class DiesOnSingleBatches:

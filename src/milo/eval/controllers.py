@@ -75,17 +75,17 @@ class PolicyController:
         self.nav = PolicyNav(path, turn_guide=False)
         self.policy = self.nav.policy
         self.source = str(path)
+        self._file = Path(path).read_bytes()
         self.takes_turn_requests = turn_guide
         self._guide_config = JunctionGuideConfig(viewport_m=self.policy.metadata.viewport_m)
         self.views: list[GuidedView] = []
         self.taken: set[int] = set()
         self.waiting: dict[int, str] = {}
-        self._file = Path(path).read_bytes()
 
-    def __reduce__(self) -> tuple[Callable[..., PolicyController], tuple[bytes, str]]:
+    def __reduce__(self) -> tuple[Callable[..., PolicyController], tuple[bytes, str, bool]]:
         """Pickled as the policy file's bytes (a TorchScript module does not pickle), so that a Ray
         worker gets the same policy without reading the file from shared storage."""
-        return _policy_controller_from_bytes, (self._file, self.source)
+        return _policy_controller_from_bytes, (self._file, self.source, self.takes_turn_requests)
 
     def reset(self, num_envs: int) -> None:
         self.nav.reset()
@@ -110,11 +110,11 @@ class PolicyController:
         return twists
 
 
-def _policy_controller_from_bytes(data: bytes, source: str) -> PolicyController:
+def _policy_controller_from_bytes(data: bytes, source: str, turn_guide: bool) -> PolicyController:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "policy.pt"
         path.write_bytes(data)
-        controller = PolicyController(path)
+        controller = PolicyController(path, turn_guide=turn_guide)
     controller.source = controller.nav.source = controller.policy.source = source
     return controller
 
