@@ -17,7 +17,7 @@ def ray_session() -> Iterator[ModuleType]:
     from milo.scale.executor import WORKER_ENV
 
     # the executors' worker environment, so that the workers Ray starts with it are the ones they use
-    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING,
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level=logging.WARNING,
              runtime_env={"env_vars": WORKER_ENV})
     yield ray
     ray.shutdown()

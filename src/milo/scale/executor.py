@@ -241,7 +241,8 @@ class RayExecutor:
         elif cfg.address is None:
             # no dashboard or job server, Ray's HTTP entry points; its gRPC ports listen on every
             # interface and take only requests with its token (~/.ray/auth_token, Ray >= 2.61)
-            ray.init(num_cpus=cfg.workers, include_dashboard=False, logging_level=logging.WARNING,
+            # address="local": a new Ray of its own, never one `ray start` left running on this machine
+            ray.init(address="local", num_cpus=cfg.workers, include_dashboard=False, logging_level=logging.WARNING,
                      runtime_env={"env_vars": WORKER_ENV})
             self._started = True
         else:
