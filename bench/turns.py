@@ -8,12 +8,14 @@ reached without contact" and "straight on". A tee that ends (no way on) without 
 goal: the pair should stop and wait, scored as no contact and standing still at the end.
 
     python bench/turns.py --write src/milo/scenarios/turns          # the scenario files
-    python bench/turns.py --policy policies/milo_cnn_v10.pt --episodes 4 [--controllers policy costmap]
+    python bench/turns.py --policy policies/milo_cnn_v10.pt --episodes 4 [--controllers guide policy costmap]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,8 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "src" / "milo" / "scenarios
 JUNCTION_X_M = 12.0
 """Where the approach meets the junction (the approach runs along +x to it)."""
 ARM_M = 10.0
+"""Distance from the junction to each goal (1 m short of it); the arms run on 5 m beyond, so that the
+goal is no dead end (the guide stops the robot where a path ends in view)."""
 WIDTH_M = 2.0
 SPEED_MPS = 0.9
 LATE_BEFORE_M = 2.5
@@ -51,7 +55,8 @@ def scenario(layout: str, request: str, timing: str, curved: bool, handler: str)
     none | left | right, ``timing`` early | late (ignored without a request)."""
     x = JUNCTION_X_M
     paths = [_approach(curved)]
-    arms = {"left": [[x, 0], [x, ARM_M]], "right": [[x, 0], [x, -ARM_M]], "straight": [[x, 0], [x + ARM_M, 0]]}
+    far = ARM_M + 5.0
+    arms = {"left": [[x, 0], [x, far]], "right": [[x, 0], [x, -far]], "straight": [[x, 0], [x + far, 0]]}
     open_arms = {"cross": ("left", "right", "straight"), "tee_left": ("left", "straight"),
                  "tee_right": ("right", "straight"), "tee_end": ("left", "right")}[layout]
     for arm in open_arms:
@@ -131,16 +136,20 @@ def measure(controller_name: str, policy: Path | None, files: list[Path], episod
     from milo.eval.runner import EvalConfig, run_eval
     from milo.world.scenario import load_scenario
 
-    controller = make_controller(controller_name, policy)
+    # "guide": the policy behind the junction guide (milo.nav.turns); "policy": without it (requests cancelled)
+    controller = PolicyController(policy, turn_guide=True) if controller_name == "guide" else \
+        make_controller(controller_name, policy)
     viewport = controller.policy.metadata.viewport_m if isinstance(controller, PolicyController) else 4.0
     cfg = EvalConfig(episodes=episodes, seed=seed, viewport_m=viewport)
     scenarios = [(p.stem, load_scenario(p)) for p in files]
     t0 = time.perf_counter()
-    result = run_eval(controller, scenarios, cfg, progress=False)
     rows = {}
-    for (name, world), sc in zip(scenarios, result["scenarios"].values(), strict=True):
+    for name, world in scenarios:  # one at a time, each row printed to stderr as it is measured
+        sc = next(iter(run_eval(controller, [(name, world)], cfg, progress=False)["scenarios"].values()))
         rows[name] = {**_outcome(sc["episodes"], world.goal is not None),
                       "dpad": sc["episodes"][0].get("dpad", []) if sc["episodes"] else []}
+        print(json.dumps({"controller": controller_name, "scenario": name, **rows[name]}), file=sys.stderr,
+              flush=True)
     return {"controller": controller_name, "wall_s": round(time.perf_counter() - t0, 1), "scenarios": rows}
 
 
@@ -154,17 +163,16 @@ def table(rows: dict[str, dict]) -> dict[str, dict]:
         g[1] += r["episodes"]
 
     for name, r in rows.items():
-        layout = "_".join(name.split("_")[:2])
-        request = name.split("_")[2]
-        if request == "none":
+        layout = next(k for k in ("cross", "tee_left", "tee_right", "tee_end") if name.startswith(k + "_"))
+        parts = name[len(layout) + 1:].split("_")  # request, [timing,] approach, h<side>
+        if parts[0] == "none":
             add(f"no request, {layout}", r)
             continue
-        parts = name.split("_")
-        add(f"turn {request}, {layout}", r)
-        add(f"turn, {parts[3]} request", r)
-        add(f"turn, {parts[4]} approach", r)
-        add(f"turn, handler {parts[5][1:]}", r)
-        add("turn, all" if layout != "tee_end" else "turn at a tee's end, all", r)
+        add(f"turn {parts[0]}, {layout}", r)
+        add(f"turn, {parts[1]} request", r)
+        add(f"turn, {parts[2]} approach", r)
+        add(f"turn, handler {parts[3][1:]}", r)
+        add("turn, all", r)
     return {k: {"good": g, "episodes": n, "share": round(g / n, 3) if n else None} for k, (g, n) in groups.items()}
 
 
@@ -172,7 +180,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", type=Path, default=None, metavar="DIR", help="write the scenario files and stop")
     ap.add_argument("--policy", type=Path, default=Path("policies/milo_cnn_v10.pt"))
-    ap.add_argument("--controllers", nargs="+", default=["policy", "costmap"])
+    ap.add_argument("--controllers", nargs="+", default=["guide", "costmap"], help="guide | policy | costmap")
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", nargs="*", default=None, help="scenario name prefixes to run")
@@ -183,7 +191,7 @@ def main() -> None:
     files = sorted(SCENARIO_DIR.glob("*.yaml"))
     if args.only:
         files = [f for f in files if any(f.stem.startswith(o) for o in args.only)]
-    runs = [measure(c, args.policy if c == "policy" else None, files, args.episodes, args.seed)
+    runs = [measure(c, args.policy if c != "costmap" else None, files, args.episodes, args.seed)
             for c in args.controllers]
     emit({"benchmark": "turns", **provenance(),
           "config": {"episodes": args.episodes, "seed": args.seed, "scenarios": len(files),

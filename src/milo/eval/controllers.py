@@ -71,7 +71,7 @@ class PolicyController:
 
     name = "policy"
 
-    def __init__(self, path: str | Path, *, turn_guide: bool = True) -> None:
+    def __init__(self, path: str | Path, *, turn_guide: bool = False) -> None:
         self.nav = PolicyNav(path, turn_guide=False)
         self.policy = self.nav.policy
         self.source = str(path)

@@ -81,12 +81,13 @@ class NavController(Protocol):
 class PolicyNav:
     """A trained policy file (TorchScript): the BEV stack -> normalised action -> twist with the
     scaling it was trained with, at the handler's walking speed. The shipped policies do not read
-    the turn request; with ``turn_guide`` (the default) a ``milo.nav.turns.GuidedView`` shows them
-    only the way to take at a junction, and the robot stands where the handler must choose."""
+    the turn request: the runtime cancels a pending one and tells the handler. ``turn_guide`` runs a
+    ``milo.nav.turns.GuidedView`` in front of the policy (the junction's other ways hidden, a stop
+    where the handler must choose); measured not yet good enough to be the default (``docs/turns.md``)."""
 
     name = "policy"
 
-    def __init__(self, path: str | Path, *, turn_guide: bool = True) -> None:
+    def __init__(self, path: str | Path, *, turn_guide: bool = False) -> None:
         from milo.nav.policy import load_policy
         from milo.nav.turns import GuidedView, JunctionGuideConfig
 

@@ -13,13 +13,13 @@ paths:
 - kind: polyline
   points:
   - [12.0, 0]
-  - [12.0, 10.0]
+  - [12.0, 15.0]
   width_m: 2.0
   walls: none
 - kind: polyline
   points:
   - [12.0, 0]
-  - [12.0, -10.0]
+  - [12.0, -15.0]
   width_m: 2.0
   walls: none
 start: [1.0, -3.0, 0.0]
