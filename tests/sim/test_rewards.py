@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -62,7 +63,8 @@ def test_entity_collisions_give_the_papers_penalty(exact_config, straight_world,
     else:
         ped = PedestrianTrack(times_s=np.array([0.0, 60.0]), xy=np.array([at, at]), radius_m=0.2)
         world = straight_world(pedestrians=(ped,))
-    env = _env(world, exact_config)
+    # the paper's rigid handler: one that follows would not stand in the obstacle put at its place
+    env = _env(world, dataclasses.replace(exact_config, handler_model="rigid"))
     flags = _flags(env)
     assert flags[f"coll_{kind}_{who}"]
     other = "handler" if who == "robot" else "robot"
@@ -74,12 +76,13 @@ def test_entity_collisions_give_the_papers_penalty(exact_config, straight_world,
 
 
 def test_handler_against_wall_and_off_road(exact_config, straight_world):
-    # a 1.2 m path with a wall on the right: the handler (0.63 m right of the robot) hits it
-    env = _env(straight_world(width_m=1.2, walls="right"), exact_config)
+    # a 1.2 m path with a wall on the right: the paper's rigid handler (0.63 m right of the robot) hits it
+    rigid = dataclasses.replace(exact_config, handler_model="rigid")
+    env = _env(straight_world(width_m=1.2, walls="right"), rigid)
     flags = _flags(env)
     assert flags["coll_wall_handler"] and not flags["coll_wall_robot"]
     # no wall: the handler's circle now leaves the path
-    flags = _flags(_env(straight_world(width_m=1.2), exact_config))
+    flags = _flags(_env(straight_world(width_m=1.2), rigid))
     assert flags["coll_off_handler"] and not flags["coll_off_robot"] and not flags["coll_wall_handler"]
 
 
@@ -133,9 +136,10 @@ def test_velocity_lateral_yaw_and_jerk_terms(exact_config, straight_world):
 
 def _ahead_env(coeff: float, seed: int = 3) -> BatchedGuideDogEnv:
     coeffs = {**RewardConfig().coeffs, "ahead_contact": coeff}
-    # blind pedestrians walk their routes, so the look-ahead knows where they will be
+    # blind pedestrians walk their routes and the rigid handler stays at its offset, so the look-ahead
+    # knows where everyone will be (a following handler is foretold where it would settle)
     env = make_vec_env(16, seed=seed, obs_size_px=40, pedestrian_avoidance=None, autoreset=False,
-                       rewards=RewardConfig(coeffs=coeffs))
+                       rewards=RewardConfig(coeffs=coeffs), handler_model="rigid")
     env.reset()
     return env
 
