@@ -13,8 +13,10 @@ from milo.sim.env import make_vec_env
 
 
 def test_probe_contacts_predicts_what_step_reports() -> None:
-    # blind pedestrians: the only thing the probe does not predict is the give-way reaction
-    env = make_vec_env(6, seed=11, obs_size_px=40, pedestrian_avoidance=None, autoreset=False)
+    # blind pedestrians and the rigid handler: the only thing the probe does not predict is the give-way
+    # reaction (a following handler is foretold where it would settle, not where its walk takes it)
+    env = make_vec_env(6, seed=11, obs_size_px=40, pedestrian_avoidance=None, autoreset=False,
+                       handler_model="rigid")
     env.reset()
     rng = np.random.default_rng(0)
     checked = 0
