@@ -58,7 +58,6 @@ class WorldGenConfig:
     this). None: no check, the paper's worlds, drawn exactly as before this field (the rigid
     handler's benchmark)."""
 
-
     def __post_init__(self) -> None:
         _check_value("size_m", self.size_m, 8.0, 200.0)
         _check_range("width_range_m", self.width_range_m, 0.5, 20.0)
