@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from milo.errors import yaml_problem
 from milo.learn.config import EncoderPretrainConfig, ExpertConfig, ImitationConfig, TrainConfig
 from milo.nav.mpc import BevMPCConfig
 
@@ -123,7 +124,7 @@ def load_recipe(path: str | Path) -> Recipe:
     except OSError as e:
         raise RecipeError(f"{path}: cannot read the recipe ({e.strerror or e})") from None
     except yaml.YAMLError as e:
-        raise RecipeError(f"{path}: not YAML ({str(e).splitlines()[0]})") from None
+        raise RecipeError(f"{path}: not YAML ({yaml_problem(e)})") from None
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: expected a mapping with keys {', '.join(TOP_KEYS)}")
     where = str(path)

@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from milo.errors import yaml_problem
+
 TRIALS: tuple[str, ...] = ("ppo", "imitate", "teacher")
 SEARCHES: tuple[str, ...] = ("grid", "random")
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "loguniform", "randint", "choice")
@@ -171,7 +173,7 @@ def load_sweep(path: str | Path) -> SweepConfig:
     except OSError as e:
         raise SweepConfigError(f"{path}: cannot read the sweep file ({e.strerror or e})") from None
     except yaml.YAMLError as e:
-        raise SweepConfigError(f"{path}: not YAML ({str(e).splitlines()[0]})") from None
+        raise SweepConfigError(f"{path}: not YAML ({yaml_problem(e)})") from None
     if not isinstance(data, dict):
         raise SweepConfigError(f"{path}: expected a mapping of sweep settings, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(SweepConfig)}
