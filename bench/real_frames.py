@@ -27,8 +27,7 @@ from _common import emit, provenance, summary
 
 from milo.perception.ground import GroundSeedConfig, GroundSeedSegmenter
 from milo.perception.real_frames import LabelledFrame, all_conditions
-from milo.robot.sim_sensors import HIT_GROUND, SimSensors
-from milo.spec import Label
+from milo.robot.sim_sensors import SimSensors
 from milo.world.scenario import load_scenario
 
 SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "src" / "milo" / "scenarios"
@@ -39,20 +38,6 @@ def score(mask: np.ndarray, frame: LabelledFrame) -> float:
     if not frame.walkable.any():
         return float(mask.mean())
     return float((mask & frame.walkable).sum() / max((mask | frame.walkable).sum(), 1))
-
-
-def true_walkable(sensors: SimSensors, pose: np.ndarray, t_s: float) -> np.ndarray:
-    """(H, W) bool: camera pixels whose ray first meets walkable ground (the simulator's ray cast; as
-    ``tests/perception/test_segmentation.py``)."""
-    cam = sensors.camera
-    dirs = sensors._cam_dirs
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    d = np.column_stack([c * dirs[:, 0] - s * dirs[:, 1], s * dirs[:, 0] + c * dirs[:, 1], dirs[:, 2]])
-    o = np.array([pose[0] + c * cam.extrinsics.position_m[0], pose[1] + s * cam.extrinsics.position_m[0],
-                  cam.extrinsics.position_m[2]])
-    t_hit, kind, _, _ = sensors._cast(np.broadcast_to(o, d.shape), d, 12.0, t_s)
-    hit = o + t_hit[:, None] * d
-    return ((kind == HIT_GROUND) & (sensors.raster.label_at(hit[:, :2]) == Label.WALKABLE)).reshape(cam.shape)
 
 
 def synthetic_frames(name: str, along_m: tuple[float, ...] = (0.0, 2.0, 4.0)) -> list[LabelledFrame]:
@@ -71,7 +56,7 @@ def synthetic_frames(name: str, along_m: tuple[float, ...] = (0.0, 2.0, 4.0)) ->
         heading = np.arctan2(*(line[k + 1] - line[k])[::-1])
         pose = np.array([xy[0], xy[1], heading])
         out.append(LabelledFrame(name=f"{name}@{d:g}m", image=sensors.camera_frame(pose, 1.0).image,
-                                 walkable=true_walkable(sensors, pose, 1.0), real=False,
+                                 walkable=sensors.walkable_truth(pose, 1.0), real=False,
                                  source="synthetic camera, ray-cast truth"))
     return out
 

@@ -4,9 +4,6 @@ default it replaced."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -21,9 +18,6 @@ from milo.perception.types import CameraFrame
 from milo.robot.sim_sensors import SimSensors
 from milo.spec import Label
 from milo.world.scenario import load_scenario
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_segmentation import true_walkable
 
 
 def iou(mask: np.ndarray, truth: np.ndarray) -> float:
@@ -59,7 +53,7 @@ def test_facing_a_wall_nothing_is_walkable():
 
 
 def test_synthetic_frame_matches_the_ray_cast_truth(demo_sensors, demo_frame):
-    truth = true_walkable(demo_sensors, np.array([3.0, 0.0, 0.0]), 4.0)
+    truth = demo_sensors.walkable_truth(np.array([3.0, 0.0, 0.0]), 4.0)
     new = iou(GroundSeedSegmenter().segment(demo_frame.image).mask, truth)
     assert new > 0.98 and new >= iou(ColourSeedSegmenter().segment(demo_frame.image).mask, truth) - 0.005
 

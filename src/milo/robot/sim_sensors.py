@@ -527,6 +527,19 @@ class SimSensors:
                       cylinders, margin_m, rwall, cand, ncand)
         return ux, uy, rwall, cand, ncand
 
+    def walkable_truth(self, pose: np.ndarray, t_s: float) -> np.ndarray:
+        """(H, W) bool: the camera pixels whose ray first meets walkable ground, for a robot at ``pose``
+        (x, y, yaw) at ``t_s`` (the ground truth the segmenters are scored against)."""
+        cam = self.camera
+        dirs = self._cam_dirs
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        d = np.column_stack([c * dirs[:, 0] - s * dirs[:, 1], s * dirs[:, 0] + c * dirs[:, 1], dirs[:, 2]])
+        o = np.array([pose[0] + c * cam.extrinsics.position_m[0], pose[1] + s * cam.extrinsics.position_m[0],
+                      cam.extrinsics.position_m[2]])
+        t_hit, kind, _, _ = self._cast(np.broadcast_to(o, d.shape), d, 12.0, t_s)
+        hit = o + t_hit[:, None] * d
+        return ((kind == HIT_GROUND) & (self.raster.label_at(hit[:, :2]) == Label.WALKABLE)).reshape(cam.shape)
+
     def _cast(self, origins: np.ndarray, dirs: np.ndarray, max_range_m: float, t_s: float,
               pedestrians: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """First hit of any unit rays (N, 3) from origins (N, 3) below the wall tops: distance, kind
