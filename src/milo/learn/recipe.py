@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from milo.errors import yaml_problem
+from milo.errors import read_yaml
 from milo.learn.config import EncoderPretrainConfig, ExpertConfig, ImitationConfig, TrainConfig
 from milo.nav.mpc import BevMPCConfig
 
@@ -116,15 +116,8 @@ def _config(cls: type, data: Any, where: str, nested: dict[str, type] | None = N
 
 def load_recipe(path: str | Path) -> Recipe:
     """The recipe in ``path``, every key checked (``RecipeError``, one line, naming file and key)."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise RecipeError(f"{path}: cannot read the recipe ({e.strerror or e})") from None
-    except yaml.YAMLError as e:
-        raise RecipeError(f"{path}: not YAML ({yaml_problem(e)})") from None
+    data = read_yaml(path, "recipe", RecipeError)
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: expected a mapping with keys {', '.join(TOP_KEYS)}")
     where = str(path)

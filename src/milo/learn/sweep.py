@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from milo.errors import yaml_problem
+from milo.errors import read_yaml
 
 TRIALS: tuple[str, ...] = ("ppo", "imitate", "teacher")
 SEARCHES: tuple[str, ...] = ("grid", "random")
@@ -165,15 +165,8 @@ def _check_keys(data: dict[str, Any], allowed: set[str], where: str) -> None:
 
 def load_sweep(path: str | Path) -> SweepConfig:
     """A sweep file, checked whole (every grid point's configs built), or ``SweepConfigError``."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise SweepConfigError(f"{path}: cannot read the sweep file ({e.strerror or e})") from None
-    except yaml.YAMLError as e:
-        raise SweepConfigError(f"{path}: not YAML ({yaml_problem(e)})") from None
+    data = read_yaml(path, "sweep file", SweepConfigError)
     if not isinstance(data, dict):
         raise SweepConfigError(f"{path}: expected a mapping of sweep settings, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(SweepConfig)}
