@@ -105,7 +105,8 @@ class _Reader:
         """The error for ``key``; ``got`` is the value found (shown as its repr) or, ``described``,
         a description of it."""
         got_txt = "" if got is None else f", got {got if described else _short(got)}"
-        where = f"key '{key}'" if key else "top level"
+        printable = "".join(c if c.isprintable() else repr(c)[1:-1] for c in key)  # a key may hold a newline
+        where = f"key '{printable}'" if key else "top level"
         return ScenarioError(f"{self.source}: {where}: expected {expected}{got_txt}")
 
     def mapping(self, value: Any, key: str, allowed: set[str] | None = None) -> dict:
